@@ -1,0 +1,35 @@
+"""skillgeo: learn skill manifolds from demonstrations, generate (constrained) geodesics on them.
+
+Havoutis & Ramamoorthy, "Constrained geodesic trajectory generation on learnt
+skill manifolds", IROS 2010; LSML after Dollar et al. 2007.
+"""
+
+from skillgeo.manifold import (
+    FitDiagnostics,
+    FitOptions,
+    GraphInfo,
+    TangentModel,
+    fit,
+    load,
+    neighborhood_graph,
+    projector,
+    save,
+    tangent,
+    tangent_basis,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FitDiagnostics",
+    "FitOptions",
+    "GraphInfo",
+    "TangentModel",
+    "fit",
+    "load",
+    "neighborhood_graph",
+    "projector",
+    "save",
+    "tangent",
+    "tangent_basis",
+]

@@ -1,0 +1,133 @@
+"""The learnt tangent-space model H_theta(x) in R^{D x d} (paper section II-A).
+
+    H_theta(x) = sum_k phi_k(x) Theta_k,   Theta in R^{f x D x d},
+
+with phi the radial basis features of `skillgeo.manifold.features`.  The model
+also keeps its training samples and neighbourhood graph (with all-pairs
+shortest-path predecessors) so that geodesics can be initialised through the
+data (`skillgeo.geodesic`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from skillgeo.manifold.features import rbf_features
+
+__all__ = [
+    "TangentModel",
+    "FitDiagnostics",
+    "tangent",
+    "tangent_basis",
+    "projector",
+    "features",
+]
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["err_history", "restart_errors", "n_iter", "residual"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class FitDiagnostics:
+    """How the fit went.
+
+    err_history: [max_iter] relative residual sum||H eps - Delta||^2 / sum||Delta||^2
+      of the kept restart after each alternation (NaN after it stopped).
+    restart_errors: [restarts] final objective of every restart.
+    n_iter: iterations run by the kept restart.
+    residual: final relative residual of the kept restart.
+    """
+
+    err_history: jax.Array
+    restart_errors: jax.Array
+    n_iter: jax.Array
+    residual: jax.Array
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["theta", "centres", "width", "samples", "edges", "pred", "diagnostics"],
+    meta_fields=["normalized", "max_hops"],
+)
+@dataclasses.dataclass(frozen=True)
+class TangentModel:
+    """A learnt skill manifold.
+
+    theta: [f, D, d] one D x d basis per feature (f = n_rbf, +1 constant if not normalised).
+    centres: [n_rbf, D] RBF centres; width: [] RBF width.
+    samples: [n, D] training samples; edges: [E, 2] their neighbourhood graph.
+    pred: [n, n] int32 shortest-path predecessors on that graph (joint-space edge
+      lengths; pred[s, t] is the vertex before t on the path from s; -1 none),
+      or None when not stored.
+    diagnostics: `FitDiagnostics`.
+    normalized: static, normalised RBFs.  max_hops: static, the most edges on any
+      stored shortest path (0 when pred is None).
+    """
+
+    theta: jax.Array
+    centres: jax.Array
+    width: jax.Array
+    samples: jax.Array
+    edges: jax.Array
+    pred: jax.Array | None
+    diagnostics: FitDiagnostics
+    normalized: bool = True
+    max_hops: int = 0
+
+    @property
+    def ambient_dim(self) -> int:
+        """D."""
+        return self.theta.shape[1]
+
+    @property
+    def dim(self) -> int:
+        """d, the manifold dimension."""
+        return self.theta.shape[2]
+
+    @property
+    def n_rbf(self) -> int:
+        return self.centres.shape[0]
+
+
+def features(model: TangentModel, x: jax.Array) -> jax.Array:
+    """[f] radial basis features of one point x [D]."""
+    return rbf_features(x, model.centres, model.width, model.normalized)
+
+
+def _tangent(model: TangentModel, x: jax.Array) -> jax.Array:
+    """H_theta(x) [D, d] for one point x [D] (not orthonormal)."""
+    return jnp.einsum("k,kDd->Dd", features(model, x), model.theta)
+
+
+def _tangent_basis(model: TangentModel, x: jax.Array) -> jax.Array:
+    """Orthonormal basis Q [D, d] of span H_theta(x): Q = H L^{-T}, H^T H = L L^T.
+
+    Smooth in x wherever H has full column rank (unlike a QR or SVD with sign and
+    ordering ambiguities), so it is safe to differentiate.
+    """
+    H = _tangent(model, x)
+    L = jnp.linalg.cholesky(H.T @ H)
+    return jax.scipy.linalg.solve_triangular(L, H.T, lower=True).T
+
+
+def _projector(model: TangentModel, x: jax.Array) -> jax.Array:
+    """Orthogonal projector P [D, D] onto the tangent space at x: P = Q Q^T."""
+    Q = _tangent_basis(model, x)
+    return Q @ Q.T
+
+
+tangent = jax.jit(_tangent)
+tangent.__doc__ = """H_theta(x) [D, d] at one point x [D]; jit-ed, vmap-able, differentiable in x.
+
+Batch with `jax.vmap(skillgeo.tangent, in_axes=(None, 0))(model, xs)`.
+"""
+tangent_basis = jax.jit(_tangent_basis)
+tangent_basis.__doc__ = _tangent_basis.__doc__
+projector = jax.jit(_projector)
+projector.__doc__ = _projector.__doc__
