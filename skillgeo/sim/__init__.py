@@ -1,0 +1,1 @@
+"""Simulation helpers (C MuJoCo reference rollouts)."""
