@@ -138,3 +138,13 @@ def test_generate_small():
     assert set(ds) == {"left", "right"}
     assert ds["left"].n_traj == 2 and np.all(ds["left"].swing_leg == 0) and np.all(ds["right"].swing_leg == 1)
     assert ds["right"].qpos.shape == (2, 8, 33) and m["left"]["frac_within_limits"] == 1.0
+
+
+def test_plot_swing_trajectories(tmp_path, targets, sol_jax):
+    from skillgeo.robots.nao.plots import plot_swing_trajectories
+
+    ds = D._dataset(targets, sol_jax, np.ones(4, bool))
+    out = plot_swing_trajectories({"both": ds}, tmp_path / "fig.png", use_fk=False)
+    assert out.exists() and out.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="datasets"):
+        plot_swing_trajectories([1], tmp_path / "x.png")

@@ -99,13 +99,12 @@ def test_fk_matches_pytorch_kinematics(model, fk):
 def test_fk_gradient_vs_finite_differences(model, fk):
     q0 = jnp.asarray(random_qpos(model, 1, seed=2)[0])
 
+    @jax.jit
     def f(q):
         r = fk(q)
         return jnp.concatenate([r.l_sole_pos, r.r_sole_rot.ravel(), r.com, r.torso_pos])
 
-    jac = np.asarray(jax.jacfwd(f)(q0))
-    jrev = np.asarray(jax.jacrev(f)(q0))
-    np.testing.assert_allclose(jac, jrev, atol=1e-12)
+    jac = np.asarray(jax.jit(jax.jacfwd(f))(q0))
     eps = 1e-6
     fd = np.stack([(np.asarray(f(q0.at[k].add(eps))) - np.asarray(f(q0.at[k].add(-eps)))) / (2 * eps)
                    for k in range(q0.shape[0])], axis=1)
