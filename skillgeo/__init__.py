@@ -4,6 +4,17 @@ Havoutis & Ramamoorthy, "Constrained geodesic trajectory generation on learnt
 skill manifolds", IROS 2010; LSML after Dollar et al. 2007.
 """
 
+from skillgeo.geodesic import (
+    ConstrainedResult,
+    GeodesicResult,
+    ProjectResult,
+    ReachResult,
+    clearance,
+    constrained_geodesic,
+    geodesic,
+    project,
+    reach,
+)
 from skillgeo.manifold import (
     FitDiagnostics,
     FitOptions,
@@ -21,6 +32,15 @@ from skillgeo.manifold import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "ConstrainedResult",
+    "GeodesicResult",
+    "ProjectResult",
+    "ReachResult",
+    "clearance",
+    "constrained_geodesic",
+    "geodesic",
+    "project",
+    "reach",
     "FitDiagnostics",
     "FitOptions",
     "GraphInfo",

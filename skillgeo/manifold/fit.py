@@ -262,6 +262,9 @@ def fit(
     else:
         pred, max_hops = None, 0
 
+    from scipy.spatial import cKDTree
+
+    support = 2.0 * float(cKDTree(X).query(X, k=2)[0][:, 1].max())
     diag = FitDiagnostics(
         err_history=st.history[best],
         restart_errors=st.loss,
@@ -275,6 +278,7 @@ def fit(
         samples=Xj,
         edges=jnp.asarray(edges, jnp.int32),
         pred=pred,
+        support=jnp.asarray(support, dtype),
         diagnostics=diag,
         normalized=normalized,
         max_hops=max_hops,

@@ -21,7 +21,7 @@ __all__ = ["save", "load", "FORMAT", "VERSION"]
 
 FORMAT = "skillgeo.TangentModel"
 VERSION = 1
-_ARRAYS = ("theta", "centres", "width", "samples", "edges")
+_ARRAYS = ("theta", "centres", "width", "samples", "edges", "support")
 _DIAG = ("err_history", "restart_errors", "n_iter", "residual")
 
 
@@ -85,6 +85,7 @@ def load(path) -> TangentModel:
         samples=jnp.asarray(data["samples"]),
         edges=jnp.asarray(data["edges"]),
         pred=jnp.asarray(data["pred"]) if has_pred else None,
+        support=jnp.asarray(data["support"]),
         diagnostics=diag,
         normalized=bool(data["normalized"]),
         max_hops=int(data["max_hops"]),

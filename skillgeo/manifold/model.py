@@ -52,7 +52,7 @@ class FitDiagnostics:
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["theta", "centres", "width", "samples", "edges", "pred", "diagnostics"],
+    data_fields=["theta", "centres", "width", "samples", "edges", "pred", "support", "diagnostics"],
     meta_fields=["normalized", "max_hops"],
 )
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +65,8 @@ class TangentModel:
     pred: [n, n] int32 shortest-path predecessors on that graph (joint-space edge
       lengths; pred[s, t] is the vertex before t on the path from s; -1 none),
       or None when not stored.
+    support: [] twice the largest nearest-neighbour distance among the samples; a
+      point farther than this from every sample is outside the data's support.
     diagnostics: `FitDiagnostics`.
     normalized: static, normalised RBFs.  max_hops: static, the most edges on any
       stored shortest path (0 when pred is None).
@@ -76,6 +78,7 @@ class TangentModel:
     samples: jax.Array
     edges: jax.Array
     pred: jax.Array | None
+    support: jax.Array
     diagnostics: FitDiagnostics
     normalized: bool = True
     max_hops: int = 0

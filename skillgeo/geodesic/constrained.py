@@ -1,0 +1,296 @@
+"""Constrained geodesics around obstacle point sets (paper section II-C, Algorithm 1).
+
+Starting from the optimal geodesic q (n points, spacing ell = length / (n - 1)),
+each iteration does, for the interior points:
+
+1. Forces.  Consecutive points are springs of rest length ell,
+     f^q_ij = (||q_j - q_i|| - ell) u_ij,   u_ij = (q_j - q_i) / ||q_j - q_i||,
+   repulsive below ell and attractive above.  Each valid obstacle point o_k
+   within the influence radius r_inf of q_i pushes it away,
+     f^o_ik = (r_inf - ||q_i - o_k||) u_ki.
+   The forces on a point are averaged; only points with an obstacle in range
+   ("affected" points) move:  q_i <- q_i + gamma P_i mean(f_i).
+2. Curvature smoothing over all points: C_i = (q_{i+1} - 2 q_i + q_{i-1}) / s^2,
+   Cbar = mean_i C_i, and q_i <- q_i + gamma_c s^2 P_i (C_i - Cbar).  This moves
+   every local curvature toward the mean, i.e. spreads a local bend along the
+   whole path.  (Algorithm 1 prints the vector as Cbar - C_i; with C defined as
+   the second difference, that sign would *sharpen* the bend, so we use the
+   smoothing direction, the text's stated intent.)  `precondition=True` applies
+   the Sobolev preconditioner (2L)^{-1} to this step (faster, but with the same
+   gamma_c it pulls long stretches through the patch: measured on the cap, not
+   the default).
+3. Stick: one preconditioned err_M step along the normal space (as in
+   `skillgeo.geodesic`), because tangent-space moves leave a curved manifold at
+   second order.  Not in Algorithm 1; without it the path drifts off the manifold.
+
+P_i is the learnt tangent projector at q_i.  The influence radius is
+r_inf = (1 + skin) * clearance with clearance = 2 ell by default (the paper's
+2 ell range, configurable): the thin skin lets the path come to rest just
+outside the required clearance, so the stopping rule "no obstacle point within
+the clearance and the path moved less than tol" can be met.  Obstacles come
+with a validity mask so that batches with different obstacle counts share one
+compile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from skillgeo._checks import as_finite_array
+from skillgeo.geodesic.geodesic import (
+    GeodesicOptions,
+    _geodesic_one,
+    check_endpoints,
+    concrete_or_traced,
+)
+from skillgeo.geodesic.path import (
+    err_manifold,
+    frames,
+    inv_laplacian,
+    iterate,
+    path_length,
+    safe_norm,
+    stick_step,
+    tangential,
+)
+from skillgeo.manifold.model import TangentModel
+
+__all__ = ["ConstrainedResult", "ConstrainedOptions", "constrained_geodesic", "clearance", "STATUS"]
+
+STATUS = {0: "clear", 1: "max_iter", 2: "non-finite", 3: "endpoint inside clearance"}
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=[
+        "path", "length", "converged", "iterations", "status", "min_clearance",
+        "constraint_ok", "clearance_radius", "geodesic_length", "max_curvature", "err_manifold",
+    ],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class ConstrainedResult:
+    """path [n, D]; length []; converged [] (stopping rule met); iterations [];
+    status [] (STATUS); min_clearance [] smallest distance from the path's
+    segments to a valid obstacle point; constraint_ok [] min_clearance >= the
+    clearance radius; clearance_radius []; geodesic_length [] of the
+    unconstrained start; max_curvature [] max ||C_i||; err_manifold []."""
+
+    path: jax.Array
+    length: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    min_clearance: jax.Array
+    constraint_ok: jax.Array
+    clearance_radius: jax.Array
+    geodesic_length: jax.Array
+    max_curvature: jax.Array
+    err_manifold: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstrainedOptions:
+    """Static settings (a change recompiles)."""
+
+    geodesic: GeodesicOptions = GeodesicOptions()
+    max_iter: int = 1000
+    smoothing: bool = True
+    stick: bool = True
+    precondition: bool = False
+
+
+class ConstrainedState(NamedTuple):
+    path: jax.Array  # [n, D]
+    it: jax.Array
+    moved: jax.Array  # largest per-point move of the last iteration
+    n_in_range: jax.Array  # obstacle-point/path-point pairs within the clearance
+    converged: jax.Array
+
+
+def _point_segment_dist(a, b, o):
+    """Distance from point o [D] to segment [a, b] (NaN-safe)."""
+    ab = b - a
+    t = jnp.clip(jnp.dot(o - a, ab) / jnp.maximum(jnp.dot(ab, ab), 1e-300), 0.0, 1.0)
+    return safe_norm(a + t * ab - o)
+
+
+def clearance(path, obstacles, mask) -> jax.Array:
+    """Smallest distance [] from the segments of path [n, D] to valid obstacles [m, D]."""
+    d = jax.vmap(lambda o: jax.vmap(_point_segment_dist, in_axes=(0, 0, None))(path[:-1], path[1:], o))(obstacles)
+    return jnp.min(jnp.where(mask[:, None], d, jnp.inf))
+
+
+def curvature(path, s):
+    """Discrete curvature vectors C_i = (q_{i+1} - 2 q_i + q_{i-1}) / s^2, [n-2, D]."""
+    return (path[2:] - 2.0 * path[1:-1] + path[:-2]) / (s * s)
+
+
+def s_mean_curv(path, s):
+    """Mean curvature vector Cbar [D]."""
+    return jnp.mean(curvature(path, s), axis=0)
+
+
+def _forces(path, obstacles, mask, ell, r_inf):
+    """Mean spring + obstacle force per interior point [n-2, D] and the affected mask [n-2]."""
+    q = path[1:-1]
+    diff = q[:, None, :] - obstacles[None, :, :]  # [n-2, m, D]
+    d = safe_norm(diff)
+    active = mask[None, :] & (d < r_inf)
+    u = diff / jnp.maximum(d, 1e-30)[..., None]
+    f_obs = jnp.sum(jnp.where(active[..., None], (r_inf - d)[..., None] * u, 0.0), axis=1)
+    n_obs = jnp.sum(active, axis=1)
+
+    def spring(a, b):  # force on a from its neighbour b
+        v = b - a
+        dist = safe_norm(v)
+        return ((dist - ell) / jnp.maximum(dist, 1e-30))[:, None] * v
+
+    f_spring = spring(q, path[2:]) + spring(q, path[:-2])
+    f = (f_obs + f_spring) / (n_obs + 2)[:, None]
+    return f, n_obs > 0
+
+
+def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOptions, params):
+    clear_r, skin, gamma, gamma_c, eta_stick, tol, g_tol, g_eta_s, g_eta_l = params
+    geo = _geodesic_one(model, q_start, q_end, opts.geodesic, g_tol, g_eta_s, g_eta_l)
+    n = opts.geodesic.n_points
+    ell = geo.length / (n - 1)
+    clear_r = jnp.where(clear_r > 0, clear_r, 2.0 * ell)
+    r_inf = (1.0 + skin) * clear_r
+    Linv = inv_laplacian(n, geo.path.dtype)
+
+    def in_range(p):
+        d = safe_norm(p[:, None, :] - obstacles[None, :, :])
+        return jnp.sum(mask[None, :] & (d < clear_r))
+
+    def step(s: ConstrainedState) -> ConstrainedState:
+        p = s.path
+        Q = frames(model, p)
+        f, affected = _forces(p, obstacles, mask, ell, r_inf)
+        move = jnp.where(affected[:, None], tangential(Q[1:-1], f), 0.0)
+        p = p.at[1:-1].add(gamma * move)
+        if opts.smoothing:
+            Q = frames(model, p)
+            g = tangential(Q[1:-1], (curvature(p, ell) - s_mean_curv(p, ell)) * ell * ell)
+            if opts.precondition:
+                g = tangential(Q[1:-1], 2.0 * (Linv @ g))
+            p = p.at[1:-1].add(gamma_c * g)
+        if opts.stick:
+            p = stick_step(model, p, frames(model, p), Linv, eta_stick)
+        moved = jnp.max(safe_norm(p - s.path))
+        k = in_range(p)
+        conv = (k == 0) & (moved <= tol * ell)
+        return ConstrainedState(p, s.it + 1, moved, k, conv)
+
+    def done(s):
+        return s.converged | (s.it >= opts.max_iter) | jnp.isnan(s.moved)
+
+    dt = geo.path.dtype
+    s0 = ConstrainedState(geo.path, jnp.asarray(0), jnp.asarray(jnp.inf, dt), in_range(geo.path), jnp.asarray(False))
+    s = iterate(step, done, s0, opts.max_iter, opts.geodesic.differentiable)
+
+    cl = clearance(s.path, obstacles, mask)
+    ok = cl >= clear_r * (1.0 - 1e-9)
+    end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
+    finite = jnp.all(jnp.isfinite(s.path))
+    status = jnp.where(~finite, 2, jnp.where(end_d < clear_r, 3, jnp.where(s.converged, 0, 1)))
+    return ConstrainedResult(
+        path=s.path,
+        length=path_length(s.path),
+        converged=s.converged & finite,
+        iterations=s.it,
+        status=status.astype(jnp.int32),
+        min_clearance=cl,
+        constraint_ok=ok & finite,
+        clearance_radius=clear_r,
+        geodesic_length=geo.length,
+        max_curvature=jnp.max(safe_norm(curvature(s.path, ell))),
+        err_manifold=err_manifold(model, s.path),
+    )
+
+
+@partial(jax.jit, static_argnames=("opts",))
+def _constrained_jit(model, q_start, q_end, obstacles, mask, opts, params):
+    fn = partial(_constrained_one, opts=opts, params=params)
+    if q_start.ndim == 2:
+        return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
+    return fn(model, q_start, q_end, obstacles, mask)
+
+
+def constrained_geodesic(
+    model: TangentModel,
+    q_start,
+    q_end,
+    obstacles,
+    *,
+    mask=None,
+    clearance: float | None = None,
+    skin: float = 0.1,
+    gamma: float = 0.5,
+    gamma_smooth: float = 0.2,
+    eta_stick: float = 0.5,
+    smoothing: bool = True,
+    stick: bool = True,
+    precondition: bool = False,
+    max_iter: int = 1000,
+    tol: float = 1e-6,
+    n_points: int = 32,
+    init: str = "graph",
+    geodesic_max_iter: int = 300,
+    differentiable: bool = False,
+) -> ConstrainedResult:
+    """Geodesic on the learnt manifold that keeps away from obstacle points (Algorithm 1).
+
+    Args:
+      model: a fitted `TangentModel`.
+      q_start, q_end: [D] on-manifold endpoints, or [B, D] for a batch.
+      obstacles: [m, D] joint-space obstacle points ([B, m, D] for a batch).
+      mask: optional [m] (or [B, m]) bool validity of each obstacle point, so that
+        batches with different obstacle counts (padded to a common m) compile once.
+      clearance: required distance to every obstacle point (default 2 ell, ell
+        the geodesic's point spacing); forces act within (1 + skin) * clearance.
+      gamma, gamma_smooth, eta_stick: step sizes of the force, curvature and
+        stick updates.  smoothing / stick: switch those updates off.
+      max_iter, tol: stop when no obstacle point is within the clearance and the
+        largest point move <= tol * ell, or at max_iter.
+      n_points, init, geodesic_max_iter: the unconstrained start (`geodesic`).
+      differentiable: fixed-length scans so `jax.grad` flows through.
+
+    Returns:
+      `ConstrainedResult` (batched along a leading axis for batched input).
+    """
+    qs, qe = check_endpoints(model, q_start, q_end, n_points)
+    D = model.ambient_dim
+    obs = concrete_or_traced(obstacles)
+    want = 3 if qs.ndim == 2 else 2
+    if obs.ndim != want or obs.shape[-1] != D or (want == 3 and obs.shape[0] != qs.shape[0]):
+        lead = f"{qs.shape[0]}, " if want == 3 else ""
+        raise ValueError(f"obstacles: expected shape [{lead}m, {D}], got {obs.shape}")
+    if isinstance(obs, np.ndarray):
+        as_finite_array(obs, "obstacles")
+    if obs.shape[-2] == 0:
+        raise ValueError("obstacles: need at least one obstacle point (pad with mask=False for none)")
+    if mask is None:
+        mask = np.ones(obs.shape[:-1], dtype=bool)
+    mask = jnp.asarray(mask, bool)
+    if mask.shape != obs.shape[:-1]:
+        raise ValueError(f"mask: expected shape {obs.shape[:-1]}, got {mask.shape}")
+    if init not in ("graph", "walk"):
+        raise ValueError(f"init: expected 'graph' or 'walk', got {init!r}")
+    if clearance is not None and not clearance > 0:
+        raise ValueError(f"clearance: must be positive, got {clearance}")
+    gopts = GeodesicOptions(n_points=int(n_points), init=init, max_iter=int(geodesic_max_iter), differentiable=bool(differentiable))
+    opts = ConstrainedOptions(geodesic=gopts, max_iter=int(max_iter), smoothing=bool(smoothing), stick=bool(stick), precondition=bool(precondition))
+    dt = model.theta.dtype
+    params = tuple(
+        jnp.asarray(v, dt)
+        for v in (0.0 if clearance is None else clearance, skin, gamma, gamma_smooth, eta_stick, tol, 1e-6, 0.5, 0.5)
+    )
+    return _constrained_jit(model, qs, qe, jnp.asarray(obs, dt), mask, opts, params)

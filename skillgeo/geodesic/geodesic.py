@@ -1,0 +1,266 @@
+"""Optimal geodesic paths on a learnt manifold (paper section II-B).
+
+Initial path, two ways (`init=`):
+
+* ``"walk"`` (the paper's): from q_start, repeatedly step a fixed length along
+  the tangent-space projection of the direction to q_end (midpoint rule),
+  until within one step of q_end, then resample to n_points.  Cheap and needs no
+  training data, but on a strongly bent manifold (or one whose patch does not
+  close around the chord) the projected direction to the goal shrinks or turns
+  away, and the walk stalls or leaves the data's support.
+* ``"graph"`` (default, robust): the shortest path through the training
+  samples on the model's neighbourhood graph from the sample nearest q_start to
+  the one nearest q_end, resampled.  Every vertex lies on the manifold's support,
+  so it follows the manifold however it curves.  Needs the stored shortest-path
+  predecessors (`fit(..., store_paths=True)`); models without them use "walk".
+
+Then alternate (both with fixed endpoints):
+
+  stick:   q <- q - eta_M * N (2L)^{-1} N grad err_M(q)     (normal space; sticks to the manifold)
+  shorten: q <- q - eta_L * P (2L)^{-1} P grad err_length(q)  (tangent space; shortens the path)
+
+with err_length = sum ||q_i - q_{i-1}||^2, P = Q Q^T and N = I - P at each point,
+and (2L)^{-1} the inverse Hessian of err_length (a Sobolev preconditioner: the
+fixed points are those of the paper's plain projected gradient steps, reached in
+tens instead of thousands of iterations).  The loop is one `lax.while_loop`
+(or a `lax.scan`, `differentiable=True`) over a `GeodesicState`; it stops when
+the largest per-point move falls under tol * length, or at max_iter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from skillgeo._checks import as_finite_array
+from skillgeo.geodesic.path import (
+    support_distance,
+    err_manifold,
+    clip_moves,
+    frames,
+    inv_laplacian,
+    iterate,
+    path_length,
+    resample,
+    safe_norm,
+    stick_step,
+    tangential,
+)
+from skillgeo.manifold.model import TangentModel, _tangent_basis
+
+__all__ = ["GeodesicResult", "GeodesicOptions", "geodesic", "initial_path", "STATUS"]
+
+STATUS = {0: "converged", 1: "max_iter", 2: "non-finite"}
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["path", "length", "converged", "iterations", "status", "err_manifold"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class GeodesicResult:
+    """path [n_points, D] (endpoints exactly q_start, q_end); length []; converged [];
+    iterations []; status [] int (see STATUS); err_manifold [] final err_M."""
+
+    path: jax.Array
+    length: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    err_manifold: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class GeodesicOptions:
+    """Static settings (a change recompiles): points, init, iteration cap, reverse-mode support."""
+
+    n_points: int = 32
+    init: str = "graph"
+    max_iter: int = 300
+    differentiable: bool = False
+    walk_steps: int = 0  # 0: 4 * n_points
+
+
+class GeodesicState(NamedTuple):
+    path: jax.Array  # [n, D]
+    it: jax.Array  # []
+    moved: jax.Array  # [] largest per-point move of the last iteration
+    converged: jax.Array  # []
+    err: jax.Array  # [] lowest err_M accepted so far
+    scale: jax.Array  # [] step-size factor of the safeguard
+
+
+def _walk_path(model: TangentModel, q0, q1, n_points: int, n_steps: int):
+    """The paper's initialisation: walk along the tangent frames toward q1, resample."""
+    h = safe_norm(q1 - q0) / (0.5 * n_steps)
+
+    def direction(p):
+        Q = _tangent_basis(model, p)
+        v = Q @ (Q.T @ (q1 - p))
+        return v / jnp.maximum(safe_norm(v), 1e-30)
+
+    def step(p, _):
+        remaining = safe_norm(q1 - p)
+        k = direction(p)
+        k = direction(p + 0.5 * jnp.minimum(h, remaining) * k)
+        p_new = jnp.where(remaining > h, p + h * k, q1)
+        return p_new, p_new
+
+    _, pts = jax.lax.scan(step, q0, None, length=n_steps)
+    poly = jnp.concatenate([q0[None], pts, q1[None]])
+    return resample(poly, n_points)
+
+
+def _graph_path(model: TangentModel, q0, q1, n_points: int):
+    """Shortest path through the training samples (nearest sample to each endpoint), resampled."""
+    X = model.samples
+    s = jnp.argmin(jnp.sum((X - q0) ** 2, axis=1))
+    t = jnp.argmin(jnp.sum((X - q1) ** 2, axis=1))
+
+    # pred[t, v] is the vertex before v on the path t -> v: walking back from s lists s ... t.
+    def hop(v, _):
+        nxt = jnp.where(v == t, t, model.pred[t, v])
+        return nxt, v
+
+    _, verts = jax.lax.scan(hop, s, None, length=model.max_hops + 1)
+    poly = jnp.concatenate([q0[None], X[verts], X[t][None], q1[None]])
+    return resample(poly, n_points)
+
+
+def initial_path(model: TangentModel, q_start, q_end, opts: GeodesicOptions):
+    """[n_points, D] initial path by `opts.init` ("graph" falls back to "walk" without paths)."""
+    if opts.init == "graph" and model.pred is not None:
+        return _graph_path(model, q_start, q_end, opts.n_points)
+    n_steps = opts.walk_steps or 4 * opts.n_points
+    return _walk_path(model, q_start, q_end, opts.n_points, n_steps)
+
+
+def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len):
+    """The alternating stick/shorten loop with a safeguard on err_M.
+
+    An iteration that raises err_M above twice the lowest value accepted so far (plus a floor 1e-6 L^2), or takes a
+    point farther than `model.support` from every training sample, is rejected and
+    both step sizes are halved; accepted iterations grow them back (x1.5, capped at
+    the requested ones).  This keeps the path from cutting through the ambient
+    space where the model is extrapolating (e.g. between swiss-roll layers).
+    """
+    Linv = inv_laplacian(opts.n_points, path0.dtype)
+
+    def trial(path, scale):
+        Q = frames(model, path)
+        p = stick_step(model, path, Q, Linv, scale * eta_stick)
+        Q = frames(model, p)
+        g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
+        g = tangential(Q[1:-1], g)
+        return p.at[1:-1].add(-clip_moves(scale * eta_len * tangential(Q[1:-1], Linv @ g), p))
+
+    def step(s: GeodesicState) -> GeodesicState:
+        p = trial(s.path, s.scale)
+        e = err_manifold(model, p)
+        L = path_length(p)
+        inside = jnp.all(support_distance(model, p) <= model.support)
+        ok = (e <= 2.0 * s.err + 1e-6 * L * L) & jnp.isfinite(e) & inside
+        p = jnp.where(ok, p, s.path)
+        scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
+        moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
+        conv = moved <= tol * jnp.maximum(L, 1e-30)
+        return GeodesicState(p, s.it + 1, moved, conv, jnp.where(ok, jnp.minimum(e, s.err), s.err), scale)
+
+    def done(s):
+        return s.converged | (s.it >= opts.max_iter) | (s.scale < 1e-6)
+
+    dt = path0.dtype
+    s0 = GeodesicState(
+        path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False),
+        err_manifold(model, path0), jnp.asarray(1.0, dt),
+    )
+    return iterate(step, done, s0, opts.max_iter, opts.differentiable)
+
+
+def _geodesic_one(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, eta_len):
+    path0 = initial_path(model, q_start, q_end, opts)
+    s = _optimise(model, path0, opts, tol, eta_stick, eta_len)
+    finite = jnp.all(jnp.isfinite(s.path))
+    status = jnp.where(~finite, 2, jnp.where(s.converged, 0, 1))
+    return GeodesicResult(
+        path=s.path,
+        length=path_length(s.path),
+        converged=s.converged & finite,
+        iterations=s.it,
+        status=status.astype(jnp.int32),
+        err_manifold=err_manifold(model, s.path),
+    )
+
+
+@partial(jax.jit, static_argnames=("opts",))
+def _geodesic_jit(model, q_start, q_end, opts, tol, eta_stick, eta_len):
+    fn = partial(_geodesic_one, opts=opts, tol=tol, eta_stick=eta_stick, eta_len=eta_len)
+    if q_start.ndim == 2:
+        return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
+    return fn(model, q_start, q_end)
+
+
+def concrete_or_traced(x):
+    """x as a numpy array when concrete, unchanged when traced (under grad/jit/vmap)."""
+    try:
+        return np.asarray(x)
+    except jax.errors.TracerArrayConversionError:
+        return x
+
+
+def check_endpoints(model: TangentModel, q_start, q_end, n_points: int):
+    """Boundary validation shared by the geodesic entry points; returns jnp arrays."""
+    D = model.ambient_dim
+    qs, qe = concrete_or_traced(q_start), concrete_or_traced(q_end)
+    for name, q in (("q_start", qs), ("q_end", qe)):
+        if q.ndim not in (1, 2) or q.shape[-1] != D:
+            raise ValueError(f"{name}: expected shape [{D}] or [batch, {D}], got {q.shape}")
+        if isinstance(q, np.ndarray):
+            as_finite_array(q, name)
+    if qs.shape != qe.shape:
+        raise ValueError(f"q_end: shape {qe.shape} must match q_start's {qs.shape}")
+    if not isinstance(n_points, (int, np.integer)) or n_points < 3:
+        raise ValueError(f"n_points: must be an integer >= 3, got {n_points}")
+    dt = model.theta.dtype
+    return jnp.asarray(qs, dt), jnp.asarray(qe, dt)
+
+
+def geodesic(
+    model: TangentModel,
+    q_start,
+    q_end,
+    *,
+    n_points: int = 32,
+    init: str = "graph",
+    max_iter: int = 300,
+    tol: float = 1e-6,
+    eta_stick: float = 0.5,
+    eta_length: float = 0.5,
+    differentiable: bool = False,
+) -> GeodesicResult:
+    """Shortest path on the learnt manifold between two on-manifold poses.
+
+    Args:
+      model: a fitted `TangentModel`.
+      q_start, q_end: [D] endpoints, or [B, D] for a batch (one compile for the
+        whole batch, vmap inside the jit).
+      n_points: via points including both endpoints (>= 3).
+      init: "graph" (default) or "walk"; see the module docstring.
+      max_iter, tol: stop when the largest point move <= tol * path length.
+      eta_stick, eta_length: step sizes of the two alternating updates (0, 1].
+      differentiable: run a fixed-length scan so `jax.grad` flows through.
+
+    Returns:
+      `GeodesicResult` (fields batched along a leading axis for batched input).
+    """
+    if init not in ("graph", "walk"):
+        raise ValueError(f"init: expected 'graph' or 'walk', got {init!r}")
+    qs, qe = check_endpoints(model, q_start, q_end, n_points)
+    opts = GeodesicOptions(n_points=int(n_points), init=init, max_iter=int(max_iter), differentiable=bool(differentiable))
+    return _geodesic_jit(model, qs, qe, opts, tol, eta_stick, eta_length)

@@ -1,0 +1,135 @@
+"""Discrete-path utilities shared by geodesics, constrained geodesics and reaching.
+
+A path is [n, D] via points q_1..q_n with fixed endpoints.  All functions act on
+one path; vmap outside.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from skillgeo.manifold.model import TangentModel, _tangent_basis
+
+__all__ = [
+    "frames",
+    "tangential",
+    "normal",
+    "path_length",
+    "resample",
+    "safe_norm",
+    "inv_laplacian",
+    "err_manifold",
+    "stick_step",
+    "iterate",
+]
+
+
+def safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
+    """||v|| with a zero (not NaN) gradient at v = 0."""
+    s = jnp.sum(v * v, axis=axis)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
+def frames(model: TangentModel, points: jax.Array) -> jax.Array:
+    """Orthonormal tangent bases Q [n, D, d] at points [n, D]."""
+    return jax.vmap(_tangent_basis, in_axes=(None, 0))(model, points)
+
+
+def tangential(Q: jax.Array, v: jax.Array) -> jax.Array:
+    """Per-point tangent component Q Q^T v of v [n, D] (Q [n, D, d])."""
+    return jnp.einsum("nDd,nd->nD", Q, jnp.einsum("nDd,nD->nd", Q, v))
+
+
+def normal(Q: jax.Array, v: jax.Array) -> jax.Array:
+    """Per-point normal component (I - Q Q^T) v."""
+    return v - tangential(Q, v)
+
+
+def path_length(path: jax.Array) -> jax.Array:
+    """Polyline length sum ||q_{i+1} - q_i||."""
+    return jnp.sum(safe_norm(jnp.diff(path, axis=0)))
+
+
+def resample(points: jax.Array, n: int) -> jax.Array:
+    """[n, D] points equally spaced in arc length along the polyline points [m, D].
+
+    Zero-length segments (repeated points, e.g. masked padding) are skipped.
+    """
+    seg = safe_norm(jnp.diff(points, axis=0))
+    cum = jnp.concatenate([jnp.zeros((1,), seg.dtype), jnp.cumsum(seg)])
+    s = jnp.linspace(0.0, 1.0, n, dtype=seg.dtype) * cum[-1]
+    idx = jnp.clip(jnp.searchsorted(cum, s, side="right") - 1, 0, points.shape[0] - 2)
+    t = (s - cum[idx]) / jnp.maximum(seg[idx], jnp.finfo(seg.dtype).tiny)
+    t = jnp.clip(t, 0.0, 1.0)
+    out = points[idx] + t[:, None] * (points[idx + 1] - points[idx])
+    return out.at[0].set(points[0]).at[-1].set(points[-1])
+
+
+def inv_laplacian(n: int, dtype) -> jax.Array:
+    """[(n-2), (n-2)] inverse of the Hessian 2L of err_length over interior points.
+
+    L = tridiag(-1, 2, -1) is the discrete Laplacian with fixed endpoints; using
+    (2L)^{-1} as a preconditioner turns a gradient step into a Sobolev (H^1)
+    gradient step, so the slowest (longest-wavelength) modes of the path no
+    longer need O(n^2) iterations.
+    """
+    m = n - 2
+    L = 2.0 * jnp.eye(m, dtype=dtype) - jnp.eye(m, k=1, dtype=dtype) - jnp.eye(m, k=-1, dtype=dtype)
+    return jnp.linalg.inv(2.0 * L)
+
+
+def err_manifold(model: TangentModel, path: jax.Array) -> jax.Array:
+    """err_M(q) = sum_i ||(I - P(qbar_i)) (q_{i+1} - q_i)||^2 (paper section II-B).
+
+    The part of each consecutive difference that the tangent space at its midpoint
+    cannot explain (the eps-minimisation of the paper's err_M in closed form).
+    """
+    mid = 0.5 * (path[1:] + path[:-1])
+    return jnp.sum(normal(frames(model, mid), jnp.diff(path, axis=0)) ** 2)
+
+
+def stick_step(model: TangentModel, path: jax.Array, Q: jax.Array, Linv: jax.Array, eta) -> jax.Array:
+    """One preconditioned descent step on err_M along the normal space (interior points).
+
+    q <- q - eta * N (2L)^{-1} N g, N = I - Q Q^T per point, with g the gradient of
+    err_M for frozen midpoint frames (Gauss-Newton: g_i = 2 (N_{i-1/2} d_{i-1} - N_{i+1/2} d_i),
+    d_i = q_{i+1} - q_i); differentiating the frames too makes the step unstable
+    on strongly curved models.  Each point moves at most half the mean spacing.
+    """
+    d = jnp.diff(path, axis=0)
+    Qm = frames(model, 0.5 * (path[1:] + path[:-1]))
+    r = normal(Qm, d)  # [n-1, D]
+    g = 2.0 * (r[:-1] - r[1:])
+    step = normal(Q[1:-1], Linv @ normal(Q[1:-1], g))
+    return path.at[1:-1].add(-clip_moves(eta * step, path))
+
+
+def support_distance(model: TangentModel, points: jax.Array) -> jax.Array:
+    """[n] distance from each point [n, D] to its nearest training sample."""
+    d2 = jnp.sum((points[:, None, :] - model.samples[None]) ** 2, axis=-1)
+    return jnp.sqrt(jnp.maximum(jnp.min(d2, axis=1), 0.0))
+
+
+def clip_moves(step: jax.Array, path: jax.Array, frac: float = 0.5) -> jax.Array:
+    """Scale each row of step [k, D] down to at most frac * mean spacing of path (a trust region)."""
+    ell = path_length(path) / (path.shape[0] - 1)
+    n = safe_norm(step)
+    return step * jnp.minimum(1.0, frac * ell / jnp.maximum(n, 1e-30))[:, None]
+
+
+def iterate(step, done, state, max_iter: int, differentiable: bool):
+    """Run `state = step(state)` until `done(state)` or `max_iter` steps.
+
+    A `lax.while_loop` for speed, or (differentiable=True) a `lax.scan` over
+    max_iter steps whose body is skipped once done, so that reverse-mode
+    differentiation works.
+    """
+    if not differentiable:
+        return jax.lax.while_loop(lambda s: ~done(s), step, state)
+
+    def body(s, _):
+        return jax.lax.cond(done(s), lambda x: x, step, s), None
+
+    return jax.lax.scan(body, state, None, length=max_iter)[0]

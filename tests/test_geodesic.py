@@ -1,0 +1,122 @@
+"""Geodesics against analytic geometry: great circles on a cap, the unrolled swiss roll."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import roll_arclength, sample_cap
+
+import skillgeo as sg
+
+
+@pytest.fixture(scope="module")
+def cap_pairs():
+    rng = np.random.default_rng(10)
+    return sample_cap(rng, 40, 60.0), sample_cap(rng, 40, 60.0)
+
+
+@pytest.fixture(scope="module")
+def cap_geodesics(cap_model, cap_pairs):
+    P, Q = cap_pairs
+    return sg.geodesic(cap_model, P, Q)
+
+
+def test_cap_great_circle_and_isomap(cap_model, cap_data, cap_pairs, cap_geodesics):
+    from sklearn.manifold import Isomap
+
+    P, Q = cap_pairs
+    r = cap_geodesics
+    gc = np.arccos(np.clip(np.sum(P * Q, 1), -1, 1))
+    rel = np.abs(np.asarray(r.length) - gc) / gc
+    assert np.all(np.asarray(r.status) == 0)
+    assert np.median(rel) <= 0.01 and rel.max() <= 0.03
+    assert np.abs(np.linalg.norm(np.asarray(r.path), axis=-1) - 1).max() <= 0.01
+    # endpoints exact
+    np.testing.assert_array_equal(np.asarray(r.path[:, 0]), P)
+    np.testing.assert_array_equal(np.asarray(r.path[:, -1]), Q)
+    # Isomap graph distances on the same samples (plus the endpoints)
+    X, _ = cap_data
+    allp = np.concatenate([X, P, Q])
+    iso = Isomap(n_neighbors=8, n_components=2).fit(allp)
+    n = len(X)
+    d_iso = iso.dist_matrix_[n + np.arange(40), n + 40 + np.arange(40)]
+    rel_iso = np.abs(d_iso - gc) / gc
+    print(f"cap: ours median {np.median(rel):.2e} max {rel.max():.2e}; isomap median {np.median(rel_iso):.2e}")
+    assert np.median(rel_iso) >= 5 * np.median(rel)
+
+
+def test_walk_init_also_works_on_cap(cap_model, cap_pairs):
+    P, Q = cap_pairs
+    r = sg.geodesic(cap_model, P[:10], Q[:10], init="walk")
+    gc = np.arccos(np.clip(np.sum(P[:10] * Q[:10], 1), -1, 1))
+    assert np.max(np.abs(np.asarray(r.length) - gc) / gc) <= 0.03
+
+
+def test_swiss_roll_unrolled_distance(roll_model):
+    rng = np.random.default_rng(11)
+    t = rng.uniform(2.0 * np.pi, 4.0 * np.pi, (2, 20))
+    h = rng.uniform(1.0, 9.0, (2, 20))
+    pts = np.stack([t * np.cos(t), h, t * np.sin(t)], -1)
+    true = np.hypot(roll_arclength(t[0]) - roll_arclength(t[1]), h[0] - h[1])
+    r = sg.geodesic(roll_model, pts[0], pts[1], n_points=32)
+    rel = np.abs(np.asarray(r.length) - true) / true
+    print(f"roll: median {np.median(rel):.2e} max {rel.max():.2e}")
+    assert np.median(rel) <= 0.01 and rel.max() <= 0.03
+    # stays on the roll: radius in the xz-plane equals the angle
+    p = np.asarray(r.path).reshape(-1, 3)
+    rad = np.hypot(p[:, 0], p[:, 2])
+    ang = np.unwrap(np.arctan2(p[:, 2], p[:, 0]))
+    off = np.min(np.abs(rad[:, None] - (ang[:, None] + 2 * np.pi * np.arange(-2, 3))), axis=1)
+    assert off.max() <= 0.1  # 1% of the roll's scale
+
+
+def test_second_call_does_not_recompile(cap_model, cap_pairs):
+    from skillgeo.geodesic.geodesic import _geodesic_jit
+
+    P, Q = cap_pairs
+    sg.geodesic(cap_model, P[0], Q[0])
+    n = _geodesic_jit._cache_size()
+    sg.geodesic(cap_model, P[1], Q[1])
+    assert _geodesic_jit._cache_size() == n
+
+
+def test_bad_input(cap_model):
+    q = np.array([0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="q_start"):
+        sg.geodesic(cap_model, q[:2], q)
+    with pytest.raises(ValueError, match="q_end"):
+        sg.geodesic(cap_model, q, np.array([np.nan, 0, 1.0]))
+    with pytest.raises(ValueError, match="n_points"):
+        sg.geodesic(cap_model, q, q, n_points=2)
+    with pytest.raises(ValueError, match="init"):
+        sg.geodesic(cap_model, q, q, init="straight")
+
+
+def test_nan_inside_jit_is_a_status(cap_model):
+    from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_jit
+
+    q = jnp.array([[0.0, 0.0, 1.0], [jnp.nan, 0.0, 1.0]])
+    qe = jnp.array([[0.3, 0.0, 0.95], [0.3, 0.0, 0.95]])
+    r = _geodesic_jit(cap_model, q, qe, GeodesicOptions(), 1e-6, 0.5, 0.5)
+    assert int(r.status[1]) == 2 and int(r.status[0]) != 2
+
+
+def test_gradient_of_length_wrt_end_matches_finite_differences(cap_model):
+    qs = jnp.array([np.sin(0.5), 0.0, np.cos(0.5)])
+
+    def end(a):
+        return jnp.array([jnp.sin(0.6) * jnp.cos(a), jnp.sin(0.6) * jnp.sin(a), jnp.cos(0.6)])
+
+    def length(a):
+        return sg.geodesic(cap_model, qs, end(a), differentiable=True, tol=1e-10, max_iter=80).length
+
+    a0 = 1.3
+    g = jax.grad(length)(a0)
+    h = 1e-4
+    fd = (length(a0 + h) - length(a0 - h)) / (2 * h)
+    # analytic: d/da of the great-circle distance
+    def gc(a):
+        return jnp.arccos(jnp.dot(qs, end(a)))
+    ga = jax.grad(gc)(a0)
+    np.testing.assert_allclose(float(g), float(fd), rtol=2e-3)
+    np.testing.assert_allclose(float(g), float(ga), rtol=2e-2)
