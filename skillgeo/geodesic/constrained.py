@@ -8,6 +8,8 @@ each iteration does, for the interior points:
    repulsive below ell and attractive above.  Each valid obstacle point o_k
    within the influence radius r_inf of q_i pushes it away,
      f^o_ik = (r_inf - ||q_i - o_k||) u_ki.
+   Inside a densely sampled patch these repulsions nearly cancel, so their sum
+   keeps its direction but takes the summed magnitude sum_k (r_inf - ||q_i - o_k||).
    The forces on a point are averaged; only points with an obstacle in range
    ("affected" points) move:  q_i <- q_i + gamma P_i mean(f_i).
 2. Curvature smoothing over all points: C_i = (q_{i+1} - 2 q_i + q_{i-1}) / s^2,
@@ -144,7 +146,11 @@ def _forces(path, obstacles, mask, ell, r_inf):
     d = safe_norm(diff)
     active = mask[None, :] & (d < r_inf)
     u = diff / jnp.maximum(d, 1e-30)[..., None]
-    f_obs = jnp.sum(jnp.where(active[..., None], (r_inf - d)[..., None] * u, 0.0), axis=1)
+    pen = jnp.where(active, r_inf - d, 0.0)
+    f_obs = jnp.sum(pen[..., None] * u, axis=1)
+    # Inside a densely sampled patch the repulsions nearly cancel; keep their net
+    # direction but give it the summed magnitude, so deep points still leave.
+    f_obs = f_obs * (jnp.sum(pen, axis=1) / jnp.maximum(safe_norm(f_obs), 1e-30))[:, None]
     n_obs = jnp.sum(active, axis=1)
 
     def spring(a, b):  # force on a from its neighbour b

@@ -243,6 +243,10 @@ def fit(
     Phi = feat(0.5 * (Xj[i] + Xj[j]))
     dPhi = feat(Xj[i]) - feat(Xj[j])
     s2 = jnp.mean(jnp.sum(Delta**2, axis=1))
+    # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
+    # multiple of 512, so that graphs of similar size share one compiled solver.
+    pad = (-len(edges)) % 512
+    Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
     f = Phi.shape[1]
     G = dPhi.T @ dPhi
     reg = s2 * (

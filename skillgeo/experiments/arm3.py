@@ -1,0 +1,267 @@
+"""The three-link arm experiment (paper section III, Fig. 2 and Fig. 3), end to end.
+
+Ground truth comes from the arm's global redundancy-resolution solver q*(x)
+(`skillgeo.robots.planar_arm`): every generated path point is checked against
+the true manifold, and every geodesic length against the true geodesic computed
+on a fine discretisation of the true surface, independently of the learnt model.
+
+Steps: data (100 task points through q*, 900 dense points for the reference
+surface only) -> task-space neighbourhood graph, radius grown until connected ->
+fit the paper's setting (d=2, 10 RBFs) and a cross-validated setting ->
+geodesics between random pairs -> constrained geodesics around no-go patches
+(q* of task points in a disc placed across the unconstrained path) -> metrics
+and figures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Arm3Config", "run_arm3", "cross_validate"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm3Config:
+    """Fields of the `arm3:` section of configs/arm3.yaml."""
+
+    link_lengths: tuple[float, ...] = field(default=(1 / 3, 1 / 3, 1 / 3), metadata={"range": (1e-3, 10.0)})
+    weights: tuple[float, ...] = field(default=(4.0, 2.0, 1.0), metadata={"range": (1e-6, 1e6)})
+    n_train: int = field(default=100, metadata={"range": (10, 5000)})
+    n_dense: int = field(default=900, metadata={"range": (0, 20000)})
+    dim: int = field(default=2, metadata={"range": (1, 2)})
+    n_rbf: int = field(default=10, metadata={"range": (1, 500)})
+    width_scale: float = field(default=2.0, metadata={"range": (0.05, 20.0)})
+    restarts: int = field(default=8, metadata={"range": (1, 256)})
+    max_iter: int = field(default=100, metadata={"range": (1, 10000)})
+    cross_validate: bool = True
+    cv_n_rbf: tuple[int, ...] = field(default=(5, 10, 20, 30), metadata={"range": (1, 500)})
+    cv_width_scale: tuple[float, ...] = field(default=(1.0, 2.0, 3.0), metadata={"range": (0.05, 20.0)})
+    cv_folds: int = field(default=4, metadata={"range": (2, 20)})
+    n_geodesics: int = field(default=20, metadata={"range": (1, 100000)})
+    n_points: int = field(default=32, metadata={"range": (3, 1000)})
+    n_constrained: int = field(default=8, metadata={"range": (0, 100000)})
+    disc_radius: float = field(default=0.02, metadata={"range": (1e-3, 1.0)})
+    n_obstacle_points: int = field(default=40, metadata={"range": (1, 10000)})
+    clearance_extent_frac: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
+    constrained_max_iter: int = field(default=2000, metadata={"range": (1, 100000)})
+    true_geodesic_points: int = field(default=128, metadata={"range": (8, 4096)})
+    init: str = field(default="graph", metadata={"choices": ("graph", "walk")})
+
+
+def _fk_factory(arm):
+    from skillgeo.robots import planar_arm
+
+    def fk(q):
+        return planar_arm.fk(arm, q)
+
+    return fk
+
+
+def _heldout_residual(model, X, edges):
+    """Relative residual sum min_eps ||H(xbar) eps - Delta||^2 / sum ||Delta||^2 over edges [E, 2]."""
+    from skillgeo.manifold.model import _tangent_basis
+
+    Xj = jnp.asarray(X)
+    i, j = edges[:, 0], edges[:, 1]
+    mid = 0.5 * (Xj[i] + Xj[j])
+    Delta = Xj[j] - Xj[i]
+    Q = jax.vmap(_tangent_basis, in_axes=(None, 0))(model, mid)
+    r = Delta - jnp.einsum("eDd,ed->eD", Q, jnp.einsum("eDd,eD->ed", Q, Delta))
+    return float(jnp.sum(r**2) / jnp.sum(Delta**2))
+
+
+def cross_validate(X, task, dim, n_rbfs, widths, folds, key, restarts=4, max_iter=100, progress=None):
+    """K-fold CV over (n_rbf, width_scale): fit on the other folds, score the held-out
+    samples' graph edges by the part of each difference the learnt tangent space
+    cannot explain (held-out relative err_M).  Returns (scores [n_rbf, width], best pair)."""
+    import skillgeo as sg
+    from skillgeo.manifold.fit import FitOptions
+
+    n = len(X)
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    fold = rng.permutation(n) % folds
+    full_edges = sg.neighborhood_graph(X, task=task)
+    scores = np.zeros((len(n_rbfs), len(widths)))
+    for a, nr in enumerate(n_rbfs):
+        for b, ws in enumerate(widths):
+            errs = []
+            for k in range(folds):
+                tr = np.nonzero(fold != k)[0]
+                if nr > len(tr):
+                    errs.append(np.inf)
+                    continue
+                e_tr = sg.neighborhood_graph(X[tr], task=task[tr])
+                m = sg.fit(X[tr], e_tr, dim, nr, key=jax.random.fold_in(key, k), restarts=restarts,
+                           width_scale=ws, options=FitOptions(max_iter=max_iter), store_paths=False)
+                held = (fold[full_edges[:, 0]] == k) | (fold[full_edges[:, 1]] == k)
+                errs.append(_heldout_residual(m, X, full_edges[held]))
+                if progress is not None:
+                    progress.update(1)
+            scores[a, b] = np.mean(errs)
+    a, b = np.unravel_index(np.argmin(scores), scores.shape)
+    return scores, (int(n_rbfs[a]), float(widths[b]))
+
+
+def _obstacle_case(arm, geo_path, rng, cfg: Arm3Config):
+    """A no-go patch: q* of task points uniform in a disc centred on the path's task-space midpoint."""
+    from skillgeo.robots import planar_arm
+
+    x_path = np.asarray(planar_arm.fk(arm, jnp.asarray(geo_path)))
+    centre = x_path[len(x_path) // 2]
+    r = cfg.disc_radius
+    ends = np.linalg.norm(x_path[[0, -1]] - centre, axis=1)
+    r = min(r, 0.6 * ends.min())
+    R = 0.98 * arm.reach
+    pts = []
+    while len(pts) < cfg.n_obstacle_points:
+        c = centre + rng.uniform(-r, r, (4 * cfg.n_obstacle_points, 2))
+        ok = (np.linalg.norm(c - centre, axis=1) <= r) & (c[:, 1] >= 0) & (np.linalg.norm(c, axis=1) <= R)
+        pts.extend(c[ok])
+    xo = np.asarray(pts[: cfg.n_obstacle_points])
+    return xo, planar_arm.solve_redundancy(arm, xo), centre, r
+
+
+def _path_metrics(arm, paths):
+    from skillgeo.robots import planar_arm
+
+    P = np.asarray(paths).reshape(-1, arm.n_links)
+    me = planar_arm.manifold_error(arm, P)
+    gap = planar_arm.optimality_gap(arm, P)
+    return {
+        "manifold_error_mean_rad": float(me.mean()),
+        "manifold_error_max_rad": float(me.max()),
+        "optimality_gap_mean": float(gap.mean()),
+        "optimality_gap_max": float(gap.max()),
+    }
+
+
+def _evaluate(model, arm, qa, qb, true_len, cfg: Arm3Config, rng, progress):
+    import skillgeo as sg
+    from skillgeo.robots import planar_arm
+
+    geo = sg.geodesic(model, qa, qb, n_points=cfg.n_points, init=cfg.init)
+    L = np.asarray(geo.length)
+    rel = (L - true_len) / true_len
+    out = {
+        "geodesic": {
+            "n": int(len(L)),
+            "converged_fraction": float(np.mean(np.asarray(geo.converged))),
+            **_path_metrics(arm, geo.path),
+            "length_rel_error_median": float(np.median(np.abs(rel))),
+            "length_rel_error_max": float(np.max(np.abs(rel))),
+            "length_over_true_median": float(np.median(L / true_len)),
+        }
+    }
+    con = None
+    if cfg.n_constrained:
+        k = min(cfg.n_constrained, len(L))
+        cases = [_obstacle_case(arm, np.asarray(geo.path[i]), rng, cfg) for i in range(k)]
+        # Forces act within a radius tied to the point spacing (2 ell); a patch much wider
+        # than that cancels its own repulsion at points deep inside it, so the required
+        # clearance is at least half the patch's joint-space extent.
+        ell = L[:k] / (cfg.n_points - 1)
+        extent = np.array([np.max(np.linalg.norm(c[1][:, None] - c[1][None], axis=-1)) for c in cases])
+        clear = np.maximum(2 * ell, cfg.clearance_extent_frac * extent)
+        runs = [sg.constrained_geodesic(model, qa[i], qb[i], cases[i][1], clearance=float(clear[i]),
+                                        n_points=cfg.n_points, init=cfg.init, max_iter=cfg.constrained_max_iter)
+                for i in range(k)]
+        con = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *runs)
+        # true clearance check in joint space and in task space (end effector vs disc)
+        x_con = np.asarray(planar_arm.fk(arm, con.path))
+        d_task = np.array([np.min(np.linalg.norm(x_con[i] - cases[i][2], axis=1)) - cases[i][3] for i in range(k)])
+        out["constrained"] = {
+            "n": k,
+            "success_rate": float(np.mean(np.asarray(con.constraint_ok))),
+            "converged_fraction": float(np.mean(np.asarray(con.converged))),
+            "min_clearance_over_required": float(np.min(np.asarray(con.min_clearance) / np.asarray(con.clearance_radius))),
+            "min_clearance_rad": float(np.min(np.asarray(con.min_clearance))),
+            "task_space_margin_min": float(d_task.min()),
+            "length_increase_median": float(np.median(np.asarray(con.length) / L[:k] - 1)),
+            "iterations_median": float(np.median(np.asarray(con.iterations))),
+            **_path_metrics(arm, con.path),
+        }
+        con = (con, cases)
+    return out, geo, con
+
+
+def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> dict:
+    """Run the experiment into folder `out`; returns metrics (also written by the runner)."""
+    jax.config.update("jax_enable_x64", True)
+    import skillgeo as sg
+    from skillgeo.experiments.plots import arm3 as plots
+    from skillgeo.experiments.progress import bar
+    from skillgeo.manifold.fit import FitOptions
+    from skillgeo.robots import planar_arm
+
+    if len(cfg.link_lengths) != 3 or len(cfg.weights) != 3:
+        raise ValueError("arm3.link_lengths and arm3.weights: the arm experiment's ground truth needs 3 links")
+    arm = planar_arm.PlanarArm(lengths=cfg.link_lengths, w=cfg.weights)
+    key = jax.random.key(seed)
+    rng = np.random.default_rng(seed)
+    metrics: dict = {}
+
+    steps = 4 + (cfg.cv_folds * len(cfg.cv_n_rbf) * len(cfg.cv_width_scale) if cfg.cross_validate else 0)
+    with bar(total=steps, desc="arm3", disable=not progress) as pb:
+        surf = planar_arm.reference_surface(arm, n_dense=cfg.n_dense, seed=seed, n_data=cfg.n_train)
+        X, task = surf.q[: cfg.n_train], surf.x[: cfg.n_train]
+        edges, ginfo = sg.neighborhood_graph(X, task=task, return_info=True)
+        metrics["data"] = {"n_train": cfg.n_train, "n_dense": cfg.n_dense, "graph_radius": ginfo.radius, "n_edges": int(len(edges))}
+        pb.set_postfix_str("fit")
+        settings = {"paper": (cfg.n_rbf, cfg.width_scale)}
+        models = {}
+        m = sg.fit(X, edges, cfg.dim, cfg.n_rbf, key=jax.random.fold_in(key, 0), restarts=cfg.restarts,
+                   width_scale=cfg.width_scale, options=FitOptions(max_iter=cfg.max_iter))
+        models["paper"] = m
+        pb.update(1)
+        if cfg.cross_validate:
+            pb.set_postfix_str("cross-validation")
+            scores, best = cross_validate(X, task, cfg.dim, cfg.cv_n_rbf, cfg.cv_width_scale, cfg.cv_folds,
+                                          jax.random.fold_in(key, 1), max_iter=cfg.max_iter, progress=pb)
+            settings["cv"] = best
+            metrics["cross_validation"] = {
+                "n_rbf": list(cfg.cv_n_rbf), "width_scale": list(cfg.cv_width_scale),
+                "heldout_residual": scores.tolist(), "chosen_n_rbf": best[0], "chosen_width_scale": best[1],
+            }
+            models["cv"] = sg.fit(X, edges, cfg.dim, best[0], key=jax.random.fold_in(key, 0), restarts=cfg.restarts,
+                                  width_scale=best[1], options=FitOptions(max_iter=cfg.max_iter))
+            plots.cv_curve(metrics["cross_validation"], out / "cv.png")
+        pb.update(1)
+
+        pb.set_postfix_str("true geodesics")
+        xa, qa = planar_arm.sample_task_points(rng.integers(2**31), cfg.n_geodesics, arm)
+        xb, qb = planar_arm.sample_task_points(rng.integers(2**31), cfg.n_geodesics, arm)
+        true_len, true_res = planar_arm.true_geodesic_lengths(arm, qa, qb, n_points=cfg.true_geodesic_points)
+        pb.update(1)
+
+        pb.set_postfix_str("geodesics")
+        results = {}
+        for name, model in models.items():
+            sg.save(out / f"model_{name}.npz", model)
+            ev, geo, con = _evaluate(model, arm, qa, qb, true_len, cfg, np.random.default_rng(seed + 1), progress)
+            ev["n_rbf"], ev["width_scale"] = settings[name]
+            ev["fit"] = {"residual": float(model.diagnostics.residual), "iterations": int(model.diagnostics.n_iter),
+                         "restart_errors": np.asarray(model.diagnostics.restart_errors).tolist()}
+            metrics[name] = ev
+            results[name] = (geo, con)
+        pb.update(1)
+
+    geo, con = results["paper"]
+    plots.fig2a(surf, out / "fig2a_samples.png")
+    plots.fig2b(surf, edges, models["paper"], out / "fig2b_graph_tangents.png")
+    plots.fig2c(surf, arm, geo, true_res, out / "fig2c_geodesics.png")
+    if con is not None:
+        plots.fig3(surf, arm, geo, con, out / "fig3_constrained.png")
+    p = metrics["paper"]
+    metrics["targets"] = {
+        "manifold_error_mean_le_0.01": p["geodesic"]["manifold_error_mean_rad"] <= 0.01,
+        "manifold_error_max_le_0.05": p["geodesic"]["manifold_error_max_rad"] <= 0.05,
+        "length_within_2pct_median": p["geodesic"]["length_rel_error_median"] <= 0.02,
+        "constrained_all_clear": (p.get("constrained", {}).get("success_rate", 1.0) == 1.0),
+    }
+    return metrics

@@ -1,0 +1,141 @@
+"""Constrained geodesics (Algorithm 1) on the spherical cap, reach and project."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import sample_cap
+
+import skillgeo as sg
+
+
+@pytest.fixture(scope="module")
+def patch_case():
+    rng = np.random.default_rng(20)
+    qs = np.array([np.sin(0.8), 0.0, np.cos(0.8)])
+    qe = np.array([-np.sin(0.8), 0.0, np.cos(0.8)])
+    dense = sample_cap(rng, 20000)
+    c = np.array([0.05, 0.04, 1.0])
+    c /= np.linalg.norm(c)
+    obs = dense[np.linalg.norm(dense - c, axis=1) < 0.15][:300]
+    return qs, qe, obs
+
+
+@pytest.fixture(scope="module")
+def constrained_pair(cap_model, patch_case):
+    qs, qe, obs = patch_case
+    on = sg.constrained_geodesic(cap_model, qs, qe, obs)
+    off = sg.constrained_geodesic(cap_model, qs, qe, obs, smoothing=False)
+    return on, off
+
+
+def test_clears_patch_and_stays_on_manifold(cap_model, patch_case, constrained_pair):
+    qs, qe, obs = patch_case
+    r, _ = constrained_pair
+    geo = sg.geodesic(cap_model, qs, qe)
+    # the unconstrained path goes through the patch
+    assert float(sg.clearance(geo.path, jnp.asarray(obs), jnp.ones(len(obs), bool))) < 0.05
+    assert bool(r.constraint_ok)
+    assert float(r.min_clearance) >= float(r.clearance_radius)
+    # independent check: distance of every path segment to every obstacle point
+    p = np.asarray(r.path)
+    t = np.linspace(0, 1, 50)
+    seg = (p[:-1, None, :] * (1 - t[:, None]) + p[1:, None, :] * t[:, None]).reshape(-1, 3)
+    dmin = np.min(np.linalg.norm(seg[:, None] - obs[None], axis=-1))
+    assert dmin >= float(r.clearance_radius) * (1 - 1e-6)
+    assert np.abs(np.linalg.norm(p, axis=1) - 1).max() <= 0.01
+    np.testing.assert_array_equal(p[0], qs)
+    np.testing.assert_array_equal(p[-1], qe)
+    assert float(r.length) > float(geo.length)
+
+
+def test_smoothing_lowers_max_curvature(constrained_pair):
+    on, off = constrained_pair
+    print(f"max curvature with smoothing {float(on.max_curvature):.3f}, without {float(off.max_curvature):.3f}")
+    assert float(on.max_curvature) < float(off.max_curvature)
+
+
+def test_batch_with_masks_compiles_once(cap_model, patch_case):
+    from skillgeo.geodesic.constrained import _constrained_jit
+
+    qs, qe, obs = patch_case
+    m = 320
+    B = 3
+    O = np.zeros((B, m, 3))
+    M = np.zeros((B, m), bool)
+    for b, k in enumerate([300, 120, 40]):
+        O[b, :k] = obs[:k]
+        M[b, :k] = True
+    QS, QE = np.tile(qs, (B, 1)), np.tile(qe, (B, 1))
+    r = sg.constrained_geodesic(cap_model, QS, QE, O, mask=M, max_iter=300)
+    n = _constrained_jit._cache_size()
+    M2 = M.copy()
+    M2[2, :] = False
+    M2[2, :10] = True
+    r2 = sg.constrained_geodesic(cap_model, QS, QE, O, mask=M2, max_iter=300)
+    assert _constrained_jit._cache_size() == n
+    assert r.path.shape == (B, 32, 3) and r2.min_clearance.shape == (B,)
+    # a masked-out obstacle point does not count: batch row 2 against only its 40 valid points
+    single = sg.constrained_geodesic(cap_model, qs, qe, obs[:40], max_iter=300)
+    np.testing.assert_allclose(np.asarray(r.path[2]), np.asarray(single.path), atol=1e-10)
+
+
+def test_gradient_wrt_obstacles_matches_finite_differences(cap_model, patch_case):
+    qs, qe, obs = patch_case
+    obs = jnp.asarray(obs[::10])
+    shift = jnp.array([0.0, 1.0, 0.0])
+
+    def length(a):
+        r = sg.constrained_geodesic(cap_model, qs, qe, obs + a * shift, differentiable=True, max_iter=150,
+                                    geodesic_max_iter=60)
+        return r.length
+
+    a0 = 0.01
+    g = jax.grad(length)(a0)
+    h = 1e-5
+    fd = (length(a0 + h) - length(a0 - h)) / (2 * h)
+    assert np.isfinite(float(g))
+    # piecewise smooth (the set of in-range obstacle points changes): 1% agreement
+    np.testing.assert_allclose(float(g), float(fd), rtol=1e-2, atol=1e-6)
+
+
+def test_bad_input(cap_model, patch_case):
+    qs, qe, obs = patch_case
+    with pytest.raises(ValueError, match="obstacles"):
+        sg.constrained_geodesic(cap_model, qs, qe, obs[:, :2])
+    with pytest.raises(ValueError, match="obstacles"):
+        sg.constrained_geodesic(cap_model, qs, qe, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="mask"):
+        sg.constrained_geodesic(cap_model, qs, qe, obs, mask=np.ones(3, bool))
+    # an obstacle point on an endpoint is reported as a status inside jit
+    r = sg.constrained_geodesic(cap_model, qs, qe, np.concatenate([obs, qs[None]]), max_iter=50)
+    assert int(r.status) == 3
+
+
+def _cap_xy(q):
+    return q[:2]
+
+
+def test_reach_task_goal_and_project(cap_model):
+    q0 = jnp.array([0.0, 0.0, 1.0])
+    goal = jnp.array([0.3, -0.4])
+    r = sg.reach(cap_model, q0, _cap_xy, goal)
+    assert int(r.status) == 0
+    assert float(r.residual) <= 1e-6
+    assert abs(float(jnp.linalg.norm(r.q)) - 1) <= 0.01  # stayed on the sphere
+    # batched goals, one outside the data's support (polar angle > 70 deg)
+    goals = jnp.array([[0.3, -0.4], [0.0, 0.5], [0.0, 1.0]])  # the last: the equator, 20 deg past the data
+    rb = sg.reach(cap_model, q0, _cap_xy, goals, support=0.1)
+    st = np.asarray(rb.status)
+    assert st[0] == 0 and st[1] == 0 and st[2] == 2  # "outside support", not silently kept
+    assert float(rb.support_distance[2]) > 0.2
+    # project a point off the sphere back onto it: the nearest sphere point is q/|q|
+    q = np.array([0.2, 0.1, 1.1])
+    p = sg.project(cap_model, q)
+    np.testing.assert_allclose(np.asarray(p.q), q / np.linalg.norm(q), atol=5e-3)
+    with pytest.raises(ValueError, match="x_goal"):
+        sg.reach(cap_model, q0, _cap_xy, np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="q"):
+        sg.project(cap_model, q[:2])
