@@ -1,0 +1,46 @@
+"""The one place where skillgeo touches private JAX API (pinned: jax 0.10.x; checked on import).
+
+MJX on CPU: a vmapped ``mjx.step`` of Nao-sized models (nv >= 32, batch 16-64) hangs at 0% CPU
+inside jaxlib's batched LAPACK Cholesky custom call (see shared/DEPENDENCY-NOTES.md).  Routing
+``cholesky_p`` on the CPU platform to XLA's own lowering (the one used on other platforms)
+avoids the custom call.  :func:`apply_cholesky_fix` is idempotent; if the private symbol is
+missing (another JAX version) it returns False and changes nothing (GPU runs do not need it).
+"""
+
+from __future__ import annotations
+
+_APPLIED = False
+
+
+def apply_cholesky_fix() -> bool:
+    """Register XLA's Cholesky lowering for ``platform="cpu"``; returns whether it is in place."""
+    global _APPLIED
+    if _APPLIED:
+        return True
+    try:
+        from jax._src.lax import linalg as _linalg  # private
+        from jax.interpreters import mlir
+
+        lowering = _linalg._cholesky_lowering
+        mlir.register_lowering(_linalg.cholesky_p, lowering, platform="cpu")
+    except (AttributeError, ImportError):  # pragma: no cover - other JAX versions
+        return False
+    _APPLIED = True
+    return True
+
+
+def cholesky_fix_applied() -> bool:
+    return _APPLIED
+
+
+def cpu_cholesky_uses_lapack() -> bool:
+    """Whether a jitted batched Cholesky on CPU lowers to a LAPACK custom call (the hanging path)."""
+    import jax
+    import jax.numpy as jnp
+
+    x = jnp.broadcast_to(jnp.eye(4), (3, 4, 4))
+    txt = jax.jit(lambda a: jnp.linalg.cholesky(a)).lower(x).as_text()  # fresh: no lowering cache
+    return "lapack" in txt.lower() or "potrf" in txt.lower()
+
+
+__all__ = ["apply_cholesky_fix", "cholesky_fix_applied", "cpu_cholesky_uses_lapack"]

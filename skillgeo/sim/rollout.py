@@ -1,0 +1,292 @@
+"""Batched MJX rollouts of generated steps: thousands of quasi-static plays in one jitted scan.
+
+A rollout plays position targets ``targets [P, nu]`` (one per generated pose) on the MJX model:
+the targets are linearly interpolated with ``rows_per_segment`` rows per pose-to-pose segment,
+each row is held for ``n_substeps`` physics steps (time scaling to quasi-static speed: with the
+defaults 5 x 10 x 2 ms = 0.1 s per segment), then the last row is held for ``settle_steps``.  The
+whole batch is ONE ``jax.jit(jax.vmap(lax.scan(...)))``; outcomes are data
+(:class:`RolloutOutcome`), a NaN state gives ``status = 2``, never an exception.
+
+Outcomes per rollout (same thresholds as :func:`skillgeo.sim.cpu.rollout_cpu`):
+
+* fell: torso height < ``min_height`` or tilt > ``max_tilt_deg`` after any row; stable = finite and
+  never fell;
+* foot_error: x-y distance of the swing sole (after settling) from its target (world);
+* support_slip: largest x-y displacement of the support sole from its start during the rollout;
+* ball: smallest distance from the swing sole point to the ball centre minus the radius over all
+  rows (geometric; ``ball_contact = ball_min_dist < foot_radius``) and, as a stricter figure, the
+  foot box (``l_foot``/``r_foot``) to ball-surface distance.
+
+:func:`rollout_sharded` runs the same program with the batch axis sharded over all local devices
+(``Mesh`` + ``NamedSharding``); each device runs the identical per-rollout computation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache, partial
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from skillgeo.sim._jax_compat import apply_cholesky_fix
+
+apply_cholesky_fix()  # CPU hang of batched LAPACK Cholesky inside mjx.step (see _jax_compat)
+
+__all__ = ["RolloutOptions", "RolloutOutcome", "STATUS", "make_mjx_model", "rollout_batch", "rollout_sharded",
+           "cpu_outcomes", "outcome_dict"]
+
+STATUS = {0: "stable", 1: "fell", 2: "non-finite"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutOptions:
+    """Static time scaling and thresholds (a change recompiles)."""
+
+    rows_per_segment: int = 5
+    n_substeps: int = 10
+    settle_steps: int = 250
+    min_height: float = 0.2
+    max_tilt_deg: float = 30.0
+    foot_radius: float = 0.0
+
+    @property
+    def settle_rows(self) -> int:
+        return max(1, -(-self.settle_steps // self.n_substeps))
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["status", "stable", "fell", "fell_at", "finite", "final_height", "final_tilt_deg",
+                 "max_tilt_deg", "foot_error", "foot_height", "support_slip", "ball_min_dist",
+                 "ball_box_dist", "ball_contact"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class RolloutOutcome:
+    """Per-rollout outcomes, each [B]: status (STATUS), stable, fell, fell_at (row, -1 never),
+    finite, final_height (m), final_tilt_deg, max_tilt_deg, foot_error (m), foot_height (m, swing sole
+    z after settling), support_slip (m), ball_min_dist (m, sole point), ball_box_dist (m, foot box),
+    ball_contact."""
+
+    status: jax.Array
+    stable: jax.Array
+    fell: jax.Array
+    fell_at: jax.Array
+    finite: jax.Array
+    final_height: jax.Array
+    final_tilt_deg: jax.Array
+    max_tilt_deg: jax.Array
+    foot_error: jax.Array
+    foot_height: jax.Array
+    support_slip: jax.Array
+    ball_min_dist: jax.Array
+    ball_box_dist: jax.Array
+    ball_contact: jax.Array
+
+
+@lru_cache(maxsize=4)
+def _ids(xml_hash_model):
+    m = xml_hash_model
+    site = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+    geom = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+    return site("l_sole"), site("r_sole"), geom("l_foot"), geom("r_foot")
+
+
+def make_mjx_model(model: mujoco.MjModel | None = None, dtype=None):
+    """``(mjx.Model, MjModel)`` of the Nao (default: the packaged model); floating arrays cast to ``dtype``."""
+    from mujoco import mjx
+
+    if model is None:
+        from skillgeo.robots import nao
+
+        model = nao.load_model()
+    mx = mjx.put_model(model)
+    if dtype is not None:
+        mx = jax.tree_util.tree_map(
+            lambda x: x.astype(dtype) if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating) else x, mx)
+    return mx, model
+
+
+def _tilt_deg(quat):
+    q = quat / jnp.maximum(jnp.linalg.norm(quat), 1e-30)
+    c = jnp.clip(1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2), -1.0, 1.0)
+    return jnp.degrees(jnp.arccos(c))
+
+
+def _box_dist(pos, mat, half, c):
+    local = mat.T @ (c - pos)
+    e = jnp.maximum(jnp.abs(local) - half, 0.0)
+    s = jnp.sum(e * e)
+    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+
+
+def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutOptions, ids):
+    from mujoco import mjx
+
+    l_site, r_site, l_geom, r_geom = ids
+    dt = qpos0.dtype
+    P = targets.shape[0]
+    R = opts.rows_per_segment
+    T = (P - 1) * R + 1
+    n_rows = T + opts.settle_rows
+    d = mjx.make_data(mx)
+    d = d.replace(qpos=qpos0.astype(d.qpos.dtype), qvel=jnp.zeros_like(d.qvel))
+    d = mjx.forward(mx, d)
+    left = swing_leg == 0
+    sw_site = jnp.where(left, l_site, r_site)
+    su_site = jnp.where(left, r_site, l_site)
+    sw_geom = jnp.where(left, l_geom, r_geom)
+    half = mx.geom_size[sw_geom]
+    sup0 = d.site_xpos[su_site][:2]
+    centre, radius = ball[:3], ball[3]
+    has_ball = radius > 0
+
+    def ctrl_at(i):
+        i = jnp.minimum(i, T - 1)
+        k = jnp.minimum(i // R, P - 2)
+        s = (i - k * R).astype(dt) / R
+        return targets[k] + s * (targets[k + 1] - targets[k])
+
+    def row(carry, i):
+        d, fell_at, finite, slip, bmin, bbox, tmax = carry
+        d = d.replace(ctrl=ctrl_at(i).astype(d.ctrl.dtype))
+        d = jax.lax.fori_loop(0, opts.n_substeps, lambda _, x: mjx.step(mx, x), d)
+        ok = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        finite = finite & ok
+        h = d.qpos[2]
+        tilt = _tilt_deg(d.qpos[3:7])
+        bad = (~ok) | (h < opts.min_height) | (tilt > opts.max_tilt_deg)
+        fell_at = jnp.where((fell_at < 0) & bad, i, fell_at)
+        slip = jnp.maximum(slip, jnp.linalg.norm(d.site_xpos[su_site][:2] - sup0))
+        bd = jnp.linalg.norm(d.site_xpos[sw_site] - centre) - radius
+        bb = _box_dist(d.geom_xpos[sw_geom], d.geom_xmat[sw_geom].reshape(3, 3), half, centre) - radius
+        bmin = jnp.minimum(bmin, jnp.where(has_ball & ok, bd, jnp.inf))
+        bbox = jnp.minimum(bbox, jnp.where(has_ball & ok, bb, jnp.inf))
+        tmax = jnp.maximum(tmax, jnp.where(ok, tilt, jnp.inf))
+        return (d, fell_at, finite, slip, bmin, bbox, tmax), None
+
+    inf = jnp.asarray(jnp.inf, dt)
+    z = jnp.asarray(0.0, dt)
+    carry = (d, jnp.asarray(-1, jnp.int32), jnp.asarray(True), z, inf, inf, z)
+    (d, fell_at, finite, slip, bmin, bbox, tmax), _ = jax.lax.scan(row, carry, jnp.arange(n_rows, dtype=jnp.int32))
+    fell = fell_at >= 0
+    stable = finite & ~fell
+    sw = d.site_xpos[sw_site]
+    foot_err = jnp.linalg.norm(sw[:2] - goal_xy)
+    status = jnp.where(~finite, 2, jnp.where(fell, 1, 0)).astype(jnp.int32)
+    nanf = lambda x: jnp.where(finite, x, jnp.nan)  # noqa: E731
+    return RolloutOutcome(status, stable, fell, fell_at, finite, nanf(d.qpos[2]), nanf(_tilt_deg(d.qpos[3:7])),
+                          tmax, nanf(foot_err), nanf(sw[2]), nanf(slip), bmin, bbox,
+                          has_ball & (bmin < opts.foot_radius))
+
+
+@partial(jax.jit, static_argnames=("opts", "ids"))
+def _rollout_jit(mx, qpos0, targets, swing_leg, goal_xy, ball, opts, ids):
+    fn = partial(_rollout_one, opts=opts, ids=ids)
+    return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0, 0))(mx, qpos0, targets, swing_leg, goal_xy, ball)
+
+
+def _check(qpos0, targets, swing_leg, goal_xy, ball, nq, nu):
+    qpos0 = np.asarray(qpos0, float)
+    targets = np.asarray(targets, float)
+    if qpos0.ndim != 2 or qpos0.shape[1] != nq:
+        raise ValueError(f"qpos0: expected [B, {nq}], got {qpos0.shape}")
+    B = qpos0.shape[0]
+    if targets.ndim != 3 or targets.shape[0] != B or targets.shape[2] != nu or targets.shape[1] < 2:
+        raise ValueError(f"targets: expected [{B}, P >= 2, {nu}], got {targets.shape}")
+    swing_leg = np.asarray(swing_leg, np.int32).reshape(-1)
+    if swing_leg.shape != (B,):
+        raise ValueError(f"swing_leg: expected [{B}], got {swing_leg.shape}")
+    goal_xy = np.asarray(goal_xy, float)
+    if goal_xy.shape != (B, 2):
+        raise ValueError(f"goal_xy: expected [{B}, 2], got {goal_xy.shape}")
+    ball = np.zeros((B, 4)) if ball is None else np.asarray(ball, float)
+    if ball.shape != (B, 4):
+        raise ValueError(f"ball: expected [{B}, 4] (centre xyz, radius; radius <= 0: none), got {ball.shape}")
+    return qpos0, targets, swing_leg, goal_xy, ball
+
+
+def rollout_batch(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy, ball=None,
+                  opts: RolloutOptions = RolloutOptions()) -> RolloutOutcome:
+    """Play B steps on MJX in one jitted, vmapped scan.
+
+    Args:
+      mx, model: from :func:`make_mjx_model`.
+      qpos0: [B, nq] initial states (at rest).  targets: [B, P, nu] position targets per pose.
+      swing_leg: [B] (0 left, 1 right).  goal_xy: [B, 2] world x-y target of the swing sole.
+      ball: optional [B, 4] world ball centre and radius (radius <= 0: no ball).
+      opts: :class:`RolloutOptions`.
+    Returns a :class:`RolloutOutcome` of [B] arrays.
+    """
+    qpos0, targets, swing_leg, goal_xy, ball = _check(qpos0, targets, swing_leg, goal_xy, ball, model.nq, model.nu)
+    dt = mx.body_mass.dtype
+    dev = jax.devices()[0]
+    args = [jax.device_put(jnp.asarray(a, dt), dev) for a in (qpos0, targets)]
+    return _rollout_jit(mx, *args, jax.device_put(jnp.asarray(swing_leg), dev),
+                        jax.device_put(jnp.asarray(goal_xy, dt), dev), jax.device_put(jnp.asarray(ball, dt), dev),
+                        opts, _ids(model))
+
+
+def rollout_sharded(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy, ball=None,
+                    opts: RolloutOptions = RolloutOptions(), devices=None) -> RolloutOutcome:
+    """:func:`rollout_batch` with the batch axis sharded over ``devices`` (default: all local devices).
+
+    The batch is padded (repeating the last rollout) to a multiple of the device count; inputs are
+    placed with ``NamedSharding(Mesh(devices, ("batch",)), P("batch"))`` and the model replicated;
+    outputs are gathered and un-padded (numpy arrays).
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+
+    qpos0, targets, swing_leg, goal_xy, ball = _check(qpos0, targets, swing_leg, goal_xy, ball, model.nq, model.nu)
+    devices = list(jax.local_devices() if devices is None else devices)
+    n = len(devices)
+    B = qpos0.shape[0]
+    pad = (-B) % n
+    if pad:
+        rep = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, 0)])  # noqa: E731
+        qpos0, targets, swing_leg, goal_xy, ball = map(rep, (qpos0, targets, swing_leg, goal_xy, ball))
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    shard = lambda a, nd: NamedSharding(mesh, PS("batch", *([None] * (nd - 1))))  # noqa: E731
+    dt = mx.body_mass.dtype
+    put = lambda a, t: jax.device_put(jnp.asarray(a, t), shard(a, np.ndim(a)))  # noqa: E731
+    mxr = jax.device_put(mx, NamedSharding(mesh, PS()))
+    out = _rollout_jit(mxr, put(qpos0, dt), put(targets, dt), put(swing_leg, jnp.int32), put(goal_xy, dt),
+                       put(ball, dt), opts, _ids(model))
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:B], out)
+
+
+def outcome_dict(out: RolloutOutcome) -> dict:
+    """Outcomes as a dict of numpy arrays."""
+    return {f.name: np.asarray(getattr(out, f.name)) for f in dataclasses.fields(RolloutOutcome)}
+
+
+def cpu_outcomes(model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy, opts: RolloutOptions = RolloutOptions()):
+    """The same plays on C MuJoCo (:func:`skillgeo.sim.cpu.rollout_cpu`), serially.
+
+    Returns dict of [B] arrays: stable, foot_error, seconds (wall, total).
+    """
+    import time
+
+    from skillgeo.sim.cpu import interpolate_ctrl, rollout_cpu
+
+    qpos0, targets, swing_leg, goal_xy, _ = _check(qpos0, targets, swing_leg, goal_xy, None, model.nq, model.nu)
+    d = mujoco.MjData(model)
+    stable, err = [], []
+    t0 = time.perf_counter()
+    for b in range(qpos0.shape[0]):
+        ctrl = interpolate_ctrl(targets[b], opts.rows_per_segment)
+        out = rollout_cpu(model, qpos0[b], ctrl, n_substeps=opts.n_substeps, settle_steps=opts.settle_rows * opts.n_substeps,
+                          min_height=opts.min_height, max_tilt_deg=opts.max_tilt_deg)
+        stable.append(bool(out["standing"]) and bool(out["finite"]))
+        q = out["qpos"][-1]
+        if np.all(np.isfinite(q)):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(model, d)
+            sw = d.site("l_sole" if swing_leg[b] == 0 else "r_sole").xpos
+            err.append(float(np.linalg.norm(sw[:2] - goal_xy[b])))
+        else:
+            err.append(np.nan)
+    return dict(stable=np.asarray(stable), foot_error=np.asarray(err), seconds=time.perf_counter() - t0)
