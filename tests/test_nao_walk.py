@@ -1,0 +1,185 @@
+"""Nao skill manifolds, step generation, obstacle avoidance and MJX validation (issue 6).
+
+Shared, module-scoped fixtures keep the compiles (fit, the fused step program, the MJX scan) to one
+each; the persistent compilation cache of conftest.py makes re-runs much faster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skillgeo as sg
+from skillgeo.robots import nao
+from skillgeo.robots.nao import data as nd
+from skillgeo.robots.nao import generate as gen
+from skillgeo.robots.nao import skills as sk
+
+ROOT = Path(__file__).resolve().parents[1]
+ROPTS = dict(rows_per_segment=3, n_substeps=10, settle_steps=150)
+
+
+@pytest.fixture(scope="module")
+def left_data():
+    cfg = nd.NaoDataConfig(seed=3, n_traj_per_leg=12, points_per_phase=12, apex=(0.015, 0.04), oversample=2.5,
+                           playback=False)
+    ds, _ = nd.generate(cfg, progress=False)
+    return ds["left"]
+
+
+@pytest.fixture(scope="module")
+def left_skills(left_data):
+    models, info = {}, {}
+    for i, kind in enumerate(("swing", "shift")):
+        s = sk.skill_samples(left_data, kind)
+        models[f"{kind}_left"], info[f"{kind}_left"], _ = sk.learn_skill(s, 4, 20, key=jax.random.key(i), restarts=4)
+    return sk.SkillSet(models, info)
+
+
+OPTS = gen.StepOptions(n_swing=12, n_shift=10, lift_iter=100)
+
+
+@pytest.fixture(scope="module")
+def two_steps(left_skills):
+    start = np.array([[-0.03, 0.10], [-0.05, 0.095]])
+    goal = np.array([[0.03, 0.10], [0.05, 0.10]])
+    return gen.generate_steps(left_skills, 0, start, goal, opts=OPTS), start, goal
+
+
+def test_leg_chart_roundtrip_and_base(left_data):
+    q = left_data.qpos[0, 3]
+    q11 = sk.leg_vector(q)
+    assert q11.shape == (11,)
+    assert np.allclose(np.asarray(sk.leg12(q11)), q[nao.LEG_QPOS_IDX])
+    sup = left_data.support_pos[0, :2]
+    qp = np.asarray(sk.leg_to_qpos(jnp.asarray(q11), 0, jnp.asarray(sup)))
+    from skillgeo.robots.nao.kinematics import forward_kinematics
+
+    fk = forward_kinematics(qp)
+    assert np.allclose(np.asarray(fk.r_sole_pos), [*sup, 0.0], atol=1e-9)
+    assert np.allclose(np.asarray(fk.r_sole_rot), np.eye(3), atol=1e-9)
+    assert np.allclose(np.asarray(fk.l_sole_pos), left_data.swing_target[0, 3], atol=2e-4)
+
+
+def test_manifold_fit_small(left_skills, left_data):
+    m = left_skills.models["swing_left"]
+    assert m.ambient_dim == 11 and m.dim == 4
+    assert left_skills.info["swing_left"]["fit_residual"] < 1e-2
+    s = sk.skill_samples(left_data, "swing")
+    assert sk.heldout_error(m, s["X"], s["traj"]) < 0.05
+
+
+def test_reach_hits_goal(left_skills):
+    m = left_skills.swing(0)
+    tasks = np.asarray(jax.vmap(sk.swing_task_left)(m.samples))
+    x = np.array([0.04, 0.1, 0.0])
+    q0 = np.asarray(m.samples)[np.argmin(((tasks - x) ** 2).sum(1))]
+    r = sg.reach(m, q0, sk.swing_task_left, x, tol=1e-4)
+    assert int(r.status) == 0 and float(r.residual) <= 1e-4
+    far = sg.reach(m, q0, sk.swing_task_left, np.array([0.4, 0.1, 0.0]), tol=1e-4)
+    assert int(far.status) != 0  # a goal far outside the data gets a status
+
+
+def test_batched_step_generation(two_steps, left_skills):
+    b, start, goal = two_steps
+    assert b.qpos.shape == (2, OPTS.n_swing + OPTS.n_shift - 1, 33)
+    assert np.all(np.asarray(b.status) == 0)
+    sole = np.asarray(b.sole)
+    assert np.allclose(sole[:, 0, :2], start, atol=5e-4) and np.allclose(sole[:, -1, :2], goal, atol=1e-3)
+    assert np.all(sole[:, : OPTS.n_swing, 2].max(1) > 0.01)  # the foot is lifted
+    with pytest.raises(ValueError, match="goal"):
+        gen.generate_steps(left_skills, 0, start, goal[:1])
+    with pytest.raises(ValueError, match="swing_leg"):
+        gen.generate_steps(left_skills, 2, start, goal)
+
+
+def test_obstacle_avoidance_clears_ball(left_skills, two_steps):
+    b, _, _ = two_steps
+    sole = np.asarray(b.sole)[:, : OPTS.n_swing]
+    centre = sole[:, OPTS.n_swing // 2].copy()
+    centre[:, 2] -= 0.006
+    radius = np.full(2, 0.012)
+    d0 = np.linalg.norm(sole - centre[:, None], axis=-1).min(1) - radius
+    assert np.all(d0 < 0)
+    paths, clear = gen.avoid_task_space(left_skills, 0, b, centre, radius, margin=0.005, opts=OPTS)
+    assert np.all(np.asarray(clear) > 0.004)
+    new = np.asarray(gen.sole_paths(paths, 0))
+    assert np.all(new[:, :, 2].max(1) > sole[:, :, 2].max(1))  # goes over: higher apex
+    assert np.allclose(new[:, [0, -1]], sole[:, [0, -1]], atol=1e-9)
+
+
+def test_cholesky_fix_present():
+    from skillgeo.sim import _jax_compat, rollout  # noqa: F401  (import applies it)
+
+    assert _jax_compat.cholesky_fix_applied()
+    assert not _jax_compat.cpu_cholesky_uses_lapack()
+
+
+@pytest.mark.timeout(400)
+def test_mjx_rollout_agrees_with_cpu(two_steps):
+    from skillgeo.sim import rollout as ro
+
+    b, _, goal = two_steps
+    q = np.asarray(b.qpos)
+    tg = np.asarray(sk.ctrl_from_qpos_jax(jnp.asarray(q)))
+    gw = goal + gen.default_support_xy(0)
+    mx, m = ro.make_mjx_model()
+    opts = ro.RolloutOptions(**ROPTS)
+    out = ro.rollout_batch(mx, m, q[:, 0], tg, [0, 0], gw, opts=opts)
+    c = ro.cpu_outcomes(m, q[:, 0], tg, [0, 0], gw, opts)
+    assert np.array_equal(np.asarray(out.stable), c["stable"])
+    assert np.allclose(np.asarray(out.foot_error), c["foot_error"], atol=1e-4)
+    # NaN state -> outcome (status 2), not a crash; same shapes: no recompile
+    q0 = q[:, 0].copy()
+    q0[1, 10] = np.nan
+    o2 = ro.rollout_batch(mx, m, q0, tg, [0, 0], gw, opts=opts)
+    assert list(np.asarray(o2.status)) == [int(np.asarray(out.status)[0]), 2]
+    assert not bool(np.asarray(o2.stable)[1])
+    with pytest.raises(ValueError, match="qpos0"):
+        ro.rollout_batch(mx, m, q[:, 0, :5], tg, [0, 0], gw, opts=opts)
+
+
+_SHARD_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    from skillgeo.robots import nao
+    from skillgeo.sim import rollout as ro
+    assert len(jax.devices()) == 4, jax.devices()
+    mx, m = ro.make_mjx_model()
+    q0 = nao.default_pose()
+    B = 6
+    rng = np.random.default_rng(0)
+    qpos0 = np.tile(q0, (B, 1))
+    tg = np.tile(nao.ctrl_from_qpos(q0), (B, 3, 1))
+    tg[:, 1:, 2] += rng.uniform(-0.6, 0.6, (B, 1))  # some fall, some stand
+    opts = ro.RolloutOptions(rows_per_segment=2, n_substeps=10, settle_steps=100)
+    legs = np.zeros(B, int); goal = np.tile([0.0, 0.05], (B, 1))
+    a = ro.outcome_dict(ro.rollout_batch(mx, m, qpos0, tg, legs, goal, opts=opts))
+    b = ro.outcome_dict(ro.rollout_sharded(mx, m, qpos0, tg, legs, goal, opts=opts))
+    same = {k: bool(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")) for k in a}
+    close = {k: bool(np.allclose(a[k], b[k], equal_nan=True, atol=1e-12)) for k in a}
+    print("RESULT" + json.dumps({"same": same, "close": close, "stable": a["stable"].tolist()}))
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(500)
+def test_sharded_equals_unsharded():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    env["JAX_COMPILATION_CACHE_DIR"] = str(ROOT / ".jax_cache")
+    r = subprocess.run([sys.executable, "-c", _SHARD_SCRIPT], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=480)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")]
+    assert line, r.stdout[-2000:] + r.stderr[-2000:]
+    res = json.loads(line[0][6:])
+    assert all(res["close"].values()), res
