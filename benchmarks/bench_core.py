@@ -103,16 +103,11 @@ def main(argv=None):
     res["constrained_single_s"] = timeit(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path)
 
     thr = {"geodesic": {}, "constrained": {}}
-    b = 1
-    while b <= B:
+    for b in [k for k in (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536) if k <= B]:
         thr["geodesic"][b] = b / timeit(lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_).path, reps=3)
         thr["constrained"][b] = b / timeit(
             lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_).path, reps=3)
         print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'][b]:.0f}/s", flush=True)
-        b *= 4 if b < B // 4 or b * 4 == B else 2
-        b = min(b, B) if b > B // 2 else b
-        if b in thr["geodesic"]:
-            break
     res["throughput_paths_per_s"] = thr
 
     # scipy TRF baseline: one trajectory as direct numerical optimisation of its waypoints

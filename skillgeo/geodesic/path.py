@@ -108,7 +108,9 @@ def stick_step(model: TangentModel, path: jax.Array, Q: jax.Array, Linv: jax.Arr
 
 def support_distance(model: TangentModel, points: jax.Array) -> jax.Array:
     """[n] distance from each point [n, D] to its nearest training sample."""
-    d2 = jnp.sum((points[:, None, :] - model.samples[None]) ** 2, axis=-1)
+    X = model.samples
+    # ||p||^2 - 2 p.x + ||x||^2: a matrix product instead of an [n, N, D] difference tensor
+    d2 = jnp.sum(points**2, axis=1)[:, None] - 2.0 * points @ X.T + jnp.sum(X**2, axis=1)[None, :]
     return jnp.sqrt(jnp.maximum(jnp.min(d2, axis=1), 0.0))
 
 
