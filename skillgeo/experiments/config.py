@@ -74,6 +74,10 @@ def _coerce(value, tp, key: str):
         if len(value) != len(args):
             raise ConfigError(f"{key}: expected a list of {len(args)} values, got {len(value)}")
         return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if tp is tuple:  # an unparameterised tuple: a list of plain scalars
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, (int, float, str, bool)) for v in value):
+            raise ConfigError(f"{key}: expected a list of numbers or strings, got {value!r}")
+        return tuple(value)
     if tp is bool:
         if isinstance(value, bool):
             return value
