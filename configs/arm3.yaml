@@ -18,5 +18,6 @@ arm3:
   n_points: 32
   n_constrained: 8
   disc_radius: 0.02            # task-space no-go disc across the unconstrained path
+  disc_path_frac: 0.05         # ... at most this fraction of the path's task-space length
   n_obstacle_points: 40
   clearance_extent_frac: 0.0   # required clearance = max(2 ell, this x the patch extent); 0: the paper's 2 ell
