@@ -270,10 +270,10 @@ def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> di
     if con is not None:
         plots.fig3(surf, arm, geo, con, out / "fig3_constrained.png")
     p = metrics["paper"]
-    metrics["targets"] = {
+    targets = {
         "manifold_error_mean_le_0.01": p["geodesic"]["manifold_error_mean_rad"] <= 0.01,
         "manifold_error_max_le_0.05": p["geodesic"]["manifold_error_max_rad"] <= 0.05,
         "length_within_2pct_median": p["geodesic"]["length_rel_error_median"] <= 0.02,
         "constrained_all_clear": (p.get("constrained", {}).get("success_rate", 1.0) == 1.0),
     }
-    return metrics
+    return {"targets": targets, **metrics}

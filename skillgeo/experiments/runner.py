@@ -71,7 +71,9 @@ def summary(cfg: ExperimentConfig, metrics: dict, out: Path) -> str:
                 lines.append(f"  {prefix}{k:<{max(1, 44 - len(prefix))}} {v}")
 
     walk(metrics, "", 0)
-    return "\n".join(lines[:60])
+    if len(lines) > 45:
+        lines = lines[:44] + [f"  ... ({len(lines) - 44} more in metrics.json)"]
+    return "\n".join(lines)
 
 
 def run(config, out: str | os.PathLike | None = None, *, runs_dir: str | os.PathLike = "runs", progress: bool = True) -> dict:
