@@ -29,3 +29,4 @@ nao_walk:
   n_cpu_compare: 8
   n_baseline: 4
   figures: true
+  progress: true

@@ -14,7 +14,7 @@ nao_walk:
   cv_folds: 3
   cv_penalty: 0.5
   cv_skills: [swing_left]
-  n_steps: 64          # 4096 on a GPU
+  n_steps: 32          # 4096 on a GPU
   step_length: [0.0, 0.12]
   n_swing: 16
   n_shift: 16
@@ -29,3 +29,4 @@ nao_walk:
   n_cpu_compare: 8
   n_baseline: 4
   figures: true
+  progress: true

@@ -37,7 +37,7 @@ class NaoWalkConfig:
     cv_folds: int = 3
     cv_penalty: float = 0.5
     cv_skills: tuple = ("swing_left",)
-    n_steps: int = 64
+    n_steps: int = 32
     step_length: tuple = (0.0, 0.12)
     n_swing: int = 16
     n_shift: int = 16
@@ -52,6 +52,7 @@ class NaoWalkConfig:
     n_cpu_compare: int = 8
     n_baseline: int = 4
     figures: bool = True
+    progress: bool = True
 
     def __post_init__(self):
         if self.n_steps < 2 or self.n_traj_per_leg < self.cv_folds:
@@ -104,6 +105,10 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
                "device": str(jax.devices()[0]), "jax": jax.__version__}
     T0 = time.perf_counter()
 
+    def log(msg):
+        if cfg.progress:
+            print(f"[nao_walk {time.perf_counter() - T0:7.1f}s] {msg}", flush=True)
+
     # ---- data
     dcfg = nd.NaoDataConfig(seed=cfg.seed, n_traj_per_leg=cfg.n_traj_per_leg, points_per_phase=cfg.points_per_phase,
                             apex=tuple(cfg.apex), oversample=2.5, playback=False)
@@ -123,6 +128,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     M["data"]["seconds"] = time.perf_counter() - t
 
     # ---- manifolds
+    log("manifolds")
     t = time.perf_counter()
     key = jax.random.key(cfg.seed)
     skills, graphs = sk.learn_skills(datasets, cfg.dim, cfg.n_rbf, key=key, restarts=cfg.restarts,
@@ -131,6 +137,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
                       "coordinates": "11 independent leg angles (RHipYawPitch = LHipYawPitch)"}
 
     # ---- CV of the dimension
+    log("cv")
     t = time.perf_counter()
     M["cv"] = {}
     for name in cfg.cv_skills:
@@ -139,6 +146,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     M["cv_seconds"] = time.perf_counter() - t
 
     # ---- random steps (half per leg)
+    log("random steps")
     rng = np.random.default_rng(cfg.seed + 1)
     opts = gen.StepOptions(n_swing=cfg.n_swing, n_shift=cfg.n_shift, min_apex=cfg.min_apex)
     half = [cfg.n_steps // 2, cfg.n_steps - cfg.n_steps // 2]
@@ -188,6 +196,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
                        "reach_residual_shift_m": _stats(res_all[:, 2]), "apex_m": _stats(apex_all)}
 
     # ---- obstacles (left swings)
+    log("obstacles")
     leg = 0
     no = min(cfg.n_obstacle, half[0])
     ok_idx = np.nonzero(np.asarray(steps[0].status) == 0)[0][:no]
@@ -223,6 +232,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     obst_steps = {"joint": gen.with_swing(skills, leg, base, ra.path, opts), "task": gen.with_swing(skills, leg, base, pb, opts)}
 
     # ---- MJX validation
+    log("mjx")
     mx, mjm = ro.make_mjx_model(dtype=jnp.float32 if cfg.mjx_float32 else None)
     ropts = ro.RolloutOptions(rows_per_segment=cfg.rows_per_segment, n_substeps=cfg.n_substeps,
                               settle_steps=cfg.settle_steps, foot_radius=0.0)
@@ -247,14 +257,9 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     Q0 = np.concatenate([q[:, 0] for q in qs]); TG = np.concatenate(tgs); GW = np.concatenate(gws)
     LG = np.concatenate(legs_all)
     BALL = np.concatenate([np.zeros((n_std, 4)), np.tile(ball_w, (3, 1))])
-    t = time.perf_counter()
-    o = ro.rollout_batch(mx, mjm, Q0, TG, LG, GW, BALL, ropts)
-    jax.block_until_ready(o.stable)
-    t_first = time.perf_counter() - t
-    t = time.perf_counter()
-    o = ro.rollout_batch(mx, mjm, Q0, TG, LG, GW, BALL, ropts)
-    jax.block_until_ready(o.stable)
-    t_run = time.perf_counter() - t
+    tm: dict = {}
+    o = ro.rollout_batch(mx, mjm, Q0, TG, LG, GW, BALL, ropts, timing=tm)
+    t_first, t_run = tm["compile_s"], tm["run_s"]
     od = ro.outcome_dict(o)
     gen_ok = st_all == 0
     stab = od["stable"][:n_std]
@@ -266,7 +271,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
         "foot_error_m": _stats(od["foot_error"][:n_std][gen_ok]), "support_slip_m": _stats(od["support_slip"][:n_std]),
         "max_step_length_m": float(np.concatenate([lengths[0], lengths[1]])[stab & gen_ok].max()) if (stab & gen_ok).any() else 0.0,
         "non_finite": int((od["status"] == 2).sum()),
-        "compile_and_run_s": t_first, "run_s": t_run, "env_steps_per_s": env_steps / t_run,
+        "compile_s": t_first, "run_s": t_run, "env_steps_per_s": env_steps / t_run,
         "rollouts_per_s": len(Q0) / t_run, "simulated_seconds_per_rollout": n_rows * ropts.n_substeps * float(mjm.opt.timestep),
     }
     ob = {}
@@ -284,6 +289,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     M["mjx_obstacle"] = ob
 
     # ---- CPU agreement
+    log("cpu")
     nc = min(cfg.n_cpu_compare, n_std)
     idx = np.linspace(0, n_std - 1, nc).astype(int)
     c = ro.cpu_outcomes(mjm, Q0[idx], TG[idx], LG[idx], GW[idx], ropts)
@@ -292,6 +298,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
                           "cpu_s_per_rollout": c["seconds"] / nc, "mjx_s_per_rollout_batched": t_run / len(Q0)}
 
     # ---- figures
+    log("figures")
     if cfg.figures:
         M["figures"] = _figures(out, graphs, steps, cfg, sole, sole_a, sole_b, centre, radius, lengths, widths, od, n_std, half)
     M["total_seconds"] = time.perf_counter() - T0

@@ -210,7 +210,7 @@ def _check(qpos0, targets, swing_leg, goal_xy, ball, nq, nu):
 
 
 def rollout_batch(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy, ball=None,
-                  opts: RolloutOptions = RolloutOptions()) -> RolloutOutcome:
+                  opts: RolloutOptions = RolloutOptions(), timing: dict | None = None) -> RolloutOutcome:
     """Play B steps on MJX in one jitted, vmapped scan.
 
     Args:
@@ -219,15 +219,26 @@ def rollout_batch(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy,
       swing_leg: [B] (0 left, 1 right).  goal_xy: [B, 2] world x-y target of the swing sole.
       ball: optional [B, 4] world ball centre and radius (radius <= 0: no ball).
       opts: :class:`RolloutOptions`.
+      timing: optional dict; if given, the program is compiled ahead of time and
+        ``timing["compile_s"]`` / ``timing["run_s"]`` (wall, run blocked until ready) are filled in.
     Returns a :class:`RolloutOutcome` of [B] arrays.
     """
+    import time
+
     qpos0, targets, swing_leg, goal_xy, ball = _check(qpos0, targets, swing_leg, goal_xy, ball, model.nq, model.nu)
     dt = mx.body_mass.dtype
     dev = jax.devices()[0]
-    args = [jax.device_put(jnp.asarray(a, dt), dev) for a in (qpos0, targets)]
-    return _rollout_jit(mx, *args, jax.device_put(jnp.asarray(swing_leg), dev),
-                        jax.device_put(jnp.asarray(goal_xy, dt), dev), jax.device_put(jnp.asarray(ball, dt), dev),
-                        opts, _ids(model))
+    args = (mx, jax.device_put(jnp.asarray(qpos0, dt), dev), jax.device_put(jnp.asarray(targets, dt), dev),
+            jax.device_put(jnp.asarray(swing_leg), dev), jax.device_put(jnp.asarray(goal_xy, dt), dev),
+            jax.device_put(jnp.asarray(ball, dt), dev))
+    if timing is None:
+        return _rollout_jit(*args, opts, _ids(model))
+    t0 = time.perf_counter()
+    compiled = _rollout_jit.lower(*args, opts, _ids(model)).compile()
+    t1 = time.perf_counter()
+    out = jax.block_until_ready(compiled(*args))
+    timing["compile_s"], timing["run_s"] = t1 - t0, time.perf_counter() - t1
+    return out
 
 
 def rollout_sharded(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy, ball=None,
