@@ -10,16 +10,16 @@ nao_walk:
   dim: 4
   n_rbf: 20
   restarts: 8
-  cv_dims: [1, 2, 3, 4, 5, 6]
-  cv_folds: 3
+  cv_dims: [2, 3, 4, 5]   # CPU default; the paper's range 1-6 is a --set away
+  cv_folds: 2
   cv_penalty: 0.5
   cv_skills: [swing_left]
-  n_steps: 32          # 4096 on a GPU
+  n_steps: 16          # CPU default (MJX on 2 CPU cores: ~2.5 s per rollout); 4096 on a GPU
   step_length: [0.0, 0.12]
   n_swing: 16
   n_shift: 16
   min_apex: 0.015
-  n_obstacle: 8
+  n_obstacle: 4          # full comparison: configs/nao_obstacle.yaml
   ball_radius: 0.015
   ball_margin: 0.01
   rows_per_segment: 5
@@ -27,6 +27,6 @@ nao_walk:
   settle_steps: 250
   mjx_float32: false
   n_cpu_compare: 8
-  n_baseline: 4
+  n_baseline: 2
   figures: true
   progress: true
