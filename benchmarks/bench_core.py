@@ -10,6 +10,10 @@ learnt tangent model's err_M as the manifold residual (the per-trajectory
 optimisation the paper compares against), as a ratio.
 
     python benchmarks/bench_core.py [--out benchmarks/results/core_cpu.json] [--max-batch 4096] [--x64]
+
+The pieces (problem set-up, timing with compile time measured separately, the
+TRF baseline) are importable; ``python -m benchmarks.run`` builds the full suite
+from them.
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+ROOT = Path(__file__).resolve().parents[1]
+BATCHES = (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536)
+
 
 def synthetic(n, D=12, d=4, seed=0):
     rng = np.random.default_rng(seed)
@@ -39,6 +46,56 @@ def synthetic(n, D=12, d=4, seed=0):
     return f, rng
 
 
+class CompileMeter:
+    """Counts what jax compiles inside a ``with`` block, from jax's monitoring events.
+
+    After the block: ``compile_s`` (tracing + lowering + backend compile, or the
+    persistent-cache read on a hit), ``n_compiles`` (backend compiles or cache reads),
+    ``cache_hits`` / ``cache_misses`` (persistent compilation cache).
+    """
+
+    _DUR = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+            "/jax/core/compile/backend_compile_duration")
+
+    def __init__(self):
+        self.compile_s, self.n_compiles, self.cache_hits, self.cache_misses = 0.0, 0, 0, 0
+        self._on = False
+
+    def _duration(self, event, duration, **_):
+        if self._on and event in self._DUR:
+            self.compile_s += duration
+            self.n_compiles += event == self._DUR[2]
+
+    def _event(self, event, **_):
+        if self._on:
+            self.cache_hits += event == "/jax/compilation_cache/cache_hits"
+            self.cache_misses += event == "/jax/compilation_cache/cache_misses"
+
+    def __enter__(self):
+        from jax import monitoring
+
+        monitoring.register_event_duration_secs_listener(self._duration)
+        monitoring.register_event_listener(self._event)
+        self._on = True
+        return self
+
+    def __exit__(self, *exc):
+        self._on = False
+        from jax._src import monitoring as m  # the public module has no unregister in every version
+
+        for unreg, cb in (("unregister_event_duration_listener", self._duration),
+                          ("unregister_event_listener", self._event)):
+            try:
+                getattr(m, unreg)(cb)
+            except Exception:  # noqa: BLE001 - listener stays registered but switched off
+                pass
+        return False
+
+    def as_dict(self):
+        return {"compile_s": self.compile_s, "n_compiles": self.n_compiles, "cache_hits": self.cache_hits,
+                "cache_misses": self.cache_misses}
+
+
 def timeit(fn, reps=5):
     fn()
     ts = []
@@ -47,6 +104,91 @@ def timeit(fn, reps=5):
         jax.block_until_ready(fn())
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
+
+
+def measure(fn, reps=3, max_s=None):
+    """First call (compile + run) with its compile time from jax's events, then the median of
+    ``reps`` further calls (fewer, at least one, once they have taken ``max_s`` seconds in all):
+    dict(first_call_s, compile_s, n_compiles, cache_hits, cache_misses, run_s, reps)."""
+    with CompileMeter() as cm:
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        first = time.perf_counter() - t
+    ts = []
+    while len(ts) < max(reps, 1) and not (ts and max_s is not None and sum(ts) > max_s):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        ts.append(time.perf_counter() - t)
+    return {"first_call_s": first, **cm.as_dict(), "run_s": float(np.median(ts)), "reps": len(ts)}
+
+
+def core_problem(n=500, D=12, d=4, max_batch=4096, n_obs=8, seed=0):
+    """The core setting's samples and endpoint pairs: X [n, D], QA, QB [B, D], OBS [B, n_obs, D]
+    (obstacle points: training samples near each pair's chord midpoint, a no-go patch)."""
+    f, rng = synthetic(n, D, d, seed)
+    X = f(rng.uniform(-1, 1, (n, d)))
+    QA, QB, OBS = endpoint_pairs(X, max_batch, rng, n_obs)
+    return X, QA, QB, OBS
+
+
+def endpoint_pairs(X, B, rng, n_obs=8):
+    ia, ib = rng.integers(0, len(X), (2, B))
+    QA, QB = np.asarray(X[ia]), np.asarray(X[ib])
+    mid = 0.5 * (QA + QB)
+    OBS = np.empty((B, n_obs, X.shape[1]))
+    for s in range(0, B, 4096):  # chunks keep the [chunk, n, D] distances small at large B
+        d2 = np.sum((mid[s:s + 4096, None, :] - X[None]) ** 2, axis=-1)
+        OBS[s:s + 4096] = X[np.argsort(d2, axis=1)[:, :n_obs]]
+    return QA, QB, OBS
+
+
+def fit_timed(sg, X, E, dim, n_rbf, **kw):
+    """Two fits with different keys (same shapes): the first with its compile time, the second timed."""
+    with CompileMeter() as cm:
+        t = time.perf_counter()
+        m = sg.fit(X, E, dim, n_rbf, key=jax.random.key(0), **kw)
+        jax.block_until_ready(m.theta)
+        first = time.perf_counter() - t
+    t = time.perf_counter()
+    m = sg.fit(X, E, dim, n_rbf, key=jax.random.key(1), **kw)
+    jax.block_until_ready(m.theta)
+    run = time.perf_counter() - t
+    return m, {"first_call_s": first, **cm.as_dict(), "run_s": run, "iterations": int(m.diagnostics.n_iter),
+               "residual": float(m.diagnostics.residual)}
+
+
+def trf_baseline(model, QA, QB, n_points, reps=3):
+    """Seconds per path of the geodesic as direct numerical optimisation: scipy least_squares (TRF)
+    over the interior waypoints, residuals = segment vectors and 10 x their normal components at the
+    midpoints (err_M of the learnt model), Jacobian by jax.jacfwd.  Rows 1..reps of QA/QB are timed
+    (row 0 warms the jitted residual and Jacobian)."""
+    from scipy.optimize import least_squares
+
+    from skillgeo.manifold.model import _tangent_basis
+
+    def residual_fn(z, qa, qb):
+        P = jnp.concatenate([qa[None], z.reshape(n_points - 2, -1), qb[None]])
+        d = jnp.diff(P, axis=0)
+        Q = jax.vmap(_tangent_basis, in_axes=(None, 0))(model, 0.5 * (P[1:] + P[:-1]))
+        nrm = d - jnp.einsum("nDd,nd->nD", Q, jnp.einsum("nDd,nD->nd", Q, d))
+        return jnp.concatenate([d.ravel(), 10.0 * nrm.ravel()])
+
+    r_j = jax.jit(residual_fn)
+    J_j = jax.jit(jax.jacfwd(residual_fn))
+
+    def solve(k):
+        z0 = np.linspace(QA[k], QB[k], n_points)[1:-1].ravel()
+        return least_squares(lambda z: np.asarray(r_j(z, QA[k], QB[k])), z0,
+                             jac=lambda z: np.asarray(J_j(z, QA[k], QB[k])), method="trf")
+
+    solve(0)
+    t = time.perf_counter()
+    lengths = []
+    for k in range(1, reps + 1):
+        z = solve(k).x
+        P = np.concatenate([QA[k][None], z.reshape(n_points - 2, -1), QB[k][None]])
+        lengths.append(float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1))))
+    return (time.perf_counter() - t) / reps, lengths
 
 
 def main(argv=None):
@@ -58,83 +200,38 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(ROOT))
     import skillgeo as sg
 
     dev = jax.devices()[0]
     device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
-    f, rng = synthetic(500)
-    Y = rng.uniform(-1, 1, (500, 4))
-    X = f(Y)
+    X, QA, QB, OBS = core_problem(max_batch=a.max_batch)
     res = {"device": device, "jax": jax.__version__, "machine": platform.node(), "cpu_count": os.cpu_count(),
            "x64": bool(a.x64), "setting": {"n": 500, "D": 12, "dim": 4, "n_rbf": 20, "n_points": a.n_points}}
 
     t = time.perf_counter()
     E = sg.neighborhood_graph(X)
     res["graph_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    m = sg.fit(X, E, 4, 20, key=jax.random.key(0))
-    jax.block_until_ready(m.theta)
-    res["fit_first_call_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    m = sg.fit(X, E, 4, 20, key=jax.random.key(1))
-    jax.block_until_ready(m.theta)
-    res["fit_s"] = time.perf_counter() - t
-    res["fit_iterations"] = int(m.diagnostics.n_iter)
-    res["fit_residual"] = float(m.diagnostics.residual)
+    m, ft = fit_timed(sg, X, E, 4, 20)
+    res.update(fit_first_call_s=ft["first_call_s"], fit_s=ft["run_s"], fit_iterations=ft["iterations"],
+               fit_residual=ft["residual"])
 
-    B = a.max_batch
-    ia, ib = rng.integers(0, 500, (2, B))
-    QA, QB = np.asarray(X[ia]), np.asarray(X[ib])
-    # obstacle points: training samples near each pair's chord midpoint (a no-go patch on the manifold)
-    mid = 0.5 * (QA + QB)
-    d2 = np.sum((mid[:, None, :] - X[None]) ** 2, axis=-1)
-    nn = np.argsort(d2, axis=1)[:, :8]
-    OBS = X[nn]
     np_ = a.n_points
-
-    t = time.perf_counter()
-    jax.block_until_ready(sg.geodesic(m, QA[0], QB[0], n_points=np_).path)
-    res["geodesic_compile_s"] = time.perf_counter() - t
-    res["geodesic_single_s"] = timeit(lambda: sg.geodesic(m, QA[1], QB[1], n_points=np_).path)
-    t = time.perf_counter()
-    jax.block_until_ready(sg.constrained_geodesic(m, QA[0], QB[0], OBS[0], n_points=np_).path)
-    res["constrained_compile_s"] = time.perf_counter() - t
-    res["constrained_single_s"] = timeit(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path)
+    g = measure(lambda: sg.geodesic(m, QA[1], QB[1], n_points=np_).path, reps=5)
+    res["geodesic_compile_s"], res["geodesic_single_s"] = g["first_call_s"], g["run_s"]
+    c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path, reps=5)
+    res["constrained_compile_s"], res["constrained_single_s"] = c["first_call_s"], c["run_s"]
 
     thr = {"geodesic": {}, "constrained": {}}
-    for b in [k for k in (1, 4, 16, 64, 256, 1024, 4096, 16384, 65536) if k <= B]:
+    for b in [k for k in BATCHES if k <= a.max_batch]:
         thr["geodesic"][b] = b / timeit(lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_).path, reps=3)
         thr["constrained"][b] = b / timeit(
             lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_).path, reps=3)
         print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'][b]:.0f}/s", flush=True)
     res["throughput_paths_per_s"] = thr
 
-    # scipy TRF baseline: one trajectory as direct numerical optimisation of its waypoints
-    try:
-        from scipy.optimize import least_squares
-
-        from skillgeo.geodesic.path import err_manifold  # noqa: F401
-        from skillgeo.manifold.model import _tangent_basis
-
-        def residual_fn(z, qa, qb):
-            P = jnp.concatenate([qa[None], z.reshape(np_ - 2, -1), qb[None]])
-            d = jnp.diff(P, axis=0)
-            Q = jax.vmap(_tangent_basis, in_axes=(None, 0))(m, 0.5 * (P[1:] + P[:-1]))
-            nrm = d - jnp.einsum("nDd,nd->nD", Q, jnp.einsum("nDd,nD->nd", Q, d))
-            return jnp.concatenate([d.ravel(), 10.0 * nrm.ravel()])
-
-        r_j = jax.jit(residual_fn)
-        J_j = jax.jit(jax.jacfwd(residual_fn))
-        z0 = np.linspace(QA[1], QB[1], np_)[1:-1].ravel()
-        least_squares(lambda z: np.asarray(r_j(z, QA[1], QB[1])), z0, jac=lambda z: np.asarray(J_j(z, QA[1], QB[1])), method="trf")
-        t = time.perf_counter()
-        reps = 3
-        for k in range(reps):
-            z0 = np.linspace(QA[k], QB[k], np_)[1:-1].ravel()
-            least_squares(lambda z: np.asarray(r_j(z, QA[k], QB[k])), z0,
-                          jac=lambda z: np.asarray(J_j(z, QA[k], QB[k])), method="trf")
-        res["scipy_trf_per_path_s"] = (time.perf_counter() - t) / reps
+    try:  # scipy TRF baseline: one trajectory as direct numerical optimisation of its waypoints
+        res["scipy_trf_per_path_s"], _ = trf_baseline(m, QA, QB, np_)
         res["speedup_single_vs_trf"] = res["scipy_trf_per_path_s"] / res["geodesic_single_s"]
         res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
     except Exception as e:  # pragma: no cover

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 
-def main():
+def main(argv=None) -> dict:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n-scipy", type=int, default=4, help="trajectories per leg solved with scipy TRF")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "nao_data_cpu.json"))
     ap.add_argument("--figure", default="", help="optional PNG of the swing-foot paths")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     import jax
 
@@ -86,6 +86,7 @@ def main():
         plot_swing_trajectories(datasets, args.figure)
     print(json.dumps({k: result[k] for k in ("jax", "scipy_trf", "solver_agreement_on_scipy_subset",
                                                "data_generation_wall_seconds")}, indent=2))
+    return result
 
 
 if __name__ == "__main__":
