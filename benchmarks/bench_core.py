@@ -19,6 +19,7 @@ from them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -142,17 +143,19 @@ def endpoint_pairs(X, B, rng, n_obs=8):
     return QA, QB, OBS
 
 
-def fit_timed(sg, X, E, dim, n_rbf, **kw):
-    """Two fits with different keys (same shapes): the first with its compile time, the second timed."""
+def fit_timed(sg, X, E, dim, n_rbf, run_meter=None, **kw):
+    """Two fits with different keys (same shapes): the first with its compile time, the second timed
+    (inside ``run_meter``, a context manager such as a memory meter, when given)."""
     with CompileMeter() as cm:
         t = time.perf_counter()
         m = sg.fit(X, E, dim, n_rbf, key=jax.random.key(0), **kw)
         jax.block_until_ready(m.theta)
         first = time.perf_counter() - t
-    t = time.perf_counter()
-    m = sg.fit(X, E, dim, n_rbf, key=jax.random.key(1), **kw)
-    jax.block_until_ready(m.theta)
-    run = time.perf_counter() - t
+    with run_meter if run_meter is not None else contextlib.nullcontext():
+        t = time.perf_counter()
+        m = sg.fit(X, E, dim, n_rbf, key=jax.random.key(1), **kw)
+        jax.block_until_ready(m.theta)
+        run = time.perf_counter() - t
     return m, {"first_call_s": first, **cm.as_dict(), "run_s": run, "iterations": int(m.diagnostics.n_iter),
                "residual": float(m.diagnostics.residual)}
 
@@ -161,7 +164,8 @@ def trf_baseline(model, QA, QB, n_points, reps=3):
     """Seconds per path of the geodesic as direct numerical optimisation: scipy least_squares (TRF)
     over the interior waypoints, residuals = segment vectors and 10 x their normal components at the
     midpoints (err_M of the learnt model), Jacobian by jax.jacfwd.  Rows 1..reps of QA/QB are timed
-    (row 0 warms the jitted residual and Jacobian)."""
+    (row 0 warms the jitted residual and Jacobian).  Returns (seconds per path, dict of per-path
+    lengths, nfev, njev)."""
     from scipy.optimize import least_squares
 
     from skillgeo.manifold.model import _tangent_basis
@@ -183,12 +187,14 @@ def trf_baseline(model, QA, QB, n_points, reps=3):
 
     solve(0)
     t = time.perf_counter()
-    lengths = []
+    info = {"lengths": [], "nfev": [], "njev": []}
     for k in range(1, reps + 1):
-        z = solve(k).x
-        P = np.concatenate([QA[k][None], z.reshape(n_points - 2, -1), QB[k][None]])
-        lengths.append(float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1))))
-    return (time.perf_counter() - t) / reps, lengths
+        sol = solve(k)
+        P = np.concatenate([QA[k][None], sol.x.reshape(n_points - 2, -1), QB[k][None]])
+        info["lengths"].append(float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1))))
+        info["nfev"].append(int(sol.nfev))
+        info["njev"].append(int(sol.njev or 0))
+    return (time.perf_counter() - t) / reps, info
 
 
 def main(argv=None):

@@ -37,11 +37,9 @@ def main(argv=None) -> dict:
     sys.path.insert(0, str(ROOT))
     import skillgeo as sg
     from benchmarks.bench_core import CompileMeter
+    from benchmarks.run import sample_cap
 
-    rng = np.random.default_rng(0)
-    u = rng.uniform(np.cos(np.deg2rad(60.0)), 1.0, 80)
-    phi = rng.uniform(0.0, 2 * np.pi, 80)
-    X = np.stack([np.sqrt(1 - u**2) * np.cos(phi), np.sqrt(1 - u**2) * np.sin(phi), u], axis=1)  # sphere cap
+    X = sample_cap(np.random.default_rng(0), 80, 60.0)
     t_import = time.perf_counter() - t0
     with CompileMeter() as cm:
         t = time.perf_counter()
