@@ -132,14 +132,16 @@ def core_problem(n=500, D=12, d=4, max_batch=4096, n_obs=8, seed=0):
     return X, QA, QB, OBS
 
 
-def endpoint_pairs(X, B, rng, n_obs=8):
-    ia, ib = rng.integers(0, len(X), (2, B))
-    QA, QB = np.asarray(X[ia]), np.asarray(X[ib])
+def endpoint_pairs(X, B, rng, n_obs=8, block=4096):
+    """B random pairs of samples, drawn in blocks of ``block`` so that the first k pairs are the same
+    whatever B >= k (runs with different batch caps share their pairs), and their obstacle points."""
+    idx = np.concatenate([rng.integers(0, len(X), (2, block)) for _ in range(-(-B // block))], axis=1)[:, :B]
+    QA, QB = np.asarray(X[idx[0]]), np.asarray(X[idx[1]])
     mid = 0.5 * (QA + QB)
     OBS = np.empty((B, n_obs, X.shape[1]))
-    for s in range(0, B, 4096):  # chunks keep the [chunk, n, D] distances small at large B
-        d2 = np.sum((mid[s:s + 4096, None, :] - X[None]) ** 2, axis=-1)
-        OBS[s:s + 4096] = X[np.argsort(d2, axis=1)[:, :n_obs]]
+    for s in range(0, B, 1024):  # chunks keep the [chunk, n, D] distances small at large B
+        d2 = np.sum((mid[s:s + 1024, None, :] - X[None]) ** 2, axis=-1)
+        OBS[s:s + 1024] = X[np.argsort(d2, axis=1)[:, :n_obs]]
     return QA, QB, OBS
 
 

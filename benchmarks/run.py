@@ -317,13 +317,16 @@ def bench_geodesic(sg, core, plan, problem, model):
             pts[name].append(row)
             _log(f"{name} n_points={npt}: single {row['single']['run_s'] * 1e3:.2f} ms")
     out["vs_points"] = pts
+    # batches of pairs 1..b (pair 1 is the single-path one, so batch 1 repeats the single figure)
     out["vs_batch"] = {
-        "geodesic": _sweep_batches(lambda b: geo(QA[:b], QB[:b]), plan["geodesic_max_batch"], plan, "geodesic"),
-        "constrained": _sweep_batches(lambda b: con(QA[:b], QB[:b], OBS[:b]), plan["constrained_max_batch"], plan,
-                                      "constrained"),
+        "geodesic": _sweep_batches(lambda b: geo(QA[1:1 + b], QB[1:1 + b]), plan["geodesic_max_batch"], plan,
+                                   "geodesic"),
+        "constrained": _sweep_batches(lambda b: con(QA[1:1 + b], QB[1:1 + b], OBS[1:1 + b]),
+                                      plan["constrained_max_batch"], plan, "constrained"),
     }
-    for k, call in (("geodesic", lambda b: sg.geodesic(model, QA[:b], QB[:b], n_points=20)),
-                    ("constrained", lambda b: sg.constrained_geodesic(model, QA[:b], QB[:b], OBS[:b], n_points=20))):
+    for k, call in (("geodesic", lambda b: sg.geodesic(model, QA[1:1 + b], QB[1:1 + b], n_points=20)),
+                    ("constrained", lambda b: sg.constrained_geodesic(model, QA[1:1 + b], QB[1:1 + b], OBS[1:1 + b],
+                                                                      n_points=20))):
         rows = out["vs_batch"][k]["rows"]
         best = max(rows, key=lambda r: r["paths_per_s"])
         out[f"{k}_best_throughput"] = {"batch": best["batch"], "paths_per_s": best["paths_per_s"]}
@@ -368,7 +371,7 @@ def _hlo_stats(compiled) -> dict:
 
     txt = compiled.as_text()
     calls = collections.Counter(re.findall(r'custom_call_target="([^"]+)"', txt))
-    out = {"n_fusion_kernels": len(re.findall(r"= \S+ fusion\(", txt)), "n_while": len(re.findall(r"= \S+ while\(", txt)),
+    out = {"n_fusion_kernels": len(re.findall(r"\sfusion\(", txt)), "n_while": len(re.findall(r"\swhile\(", txt)),
            "custom_calls": dict(calls), "hlo_lines": txt.count("\n")}
     with contextlib.suppress(Exception):
         ca = compiled.cost_analysis()
@@ -613,6 +616,8 @@ def plot(R, stem: Path):
             axes[1].loglog(b, [r["compile_s"] for r in br], mk + ":", label=f"{name}: compile")
             axes[2].loglog(b, [r["paths_per_s"] for r in br], mk + "-", label=name)
         axes[0].set(xlabel="points per path", ylabel="seconds", title="cost vs points per path")
+        axes[0].set_xticks(x, [str(v) for v in x])
+        axes[0].minorticks_off()
         axes[1].set(xlabel="batch size", ylabel="seconds", title="one batched call / its compile")
         axes[2].set(xlabel="batch size", ylabel="paths / s", title="throughput")
         for ax in axes:
@@ -659,6 +664,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--cache-dir", default=str(ROOT / ".jax_cache"), help="persistent compilation cache ('' off)")
     ap.add_argument("--note", default="", help="free text stored in the JSON (e.g. machine shared, timings noisy)")
     ap.add_argument("--name", default="", help="output stem (default suite_<kind>[_quick])")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the sections of an existing output file that this run does not redo")
     a = ap.parse_args(argv)
 
     import jax
@@ -697,6 +704,15 @@ def main(argv=None) -> dict:
          "timing_method": "first call: wall time with jax's compile events summed (compile_s: trace + lower + "
                           "backend compile, or the persistent-cache read on a hit); run_s: median wall time of "
                           "further calls, blocked until ready"}
+    if a.merge and out_json.exists():
+        old = json.loads(out_json.read_text())
+        kept = [k for k in (*SECTIONS, "core_fit") if k in old and k not in want]
+        for k in kept:
+            if isinstance(old[k], dict):
+                old[k].setdefault("run_date", old.get("machine", {}).get("date"))
+            R[k] = old[k]
+        R["merged_from_earlier_run"] = {"sections": kept, "date": old.get("machine", {}).get("date"),
+                                        "git_commit": old.get("machine", {}).get("git_commit")}
     itemsize = 8 if a.dtype == "float64" else 4
     problem = model = None
     t_all = time.perf_counter()
@@ -710,8 +726,8 @@ def main(argv=None) -> dict:
     def need_model():
         nonlocal problem, model
         if model is None:
-            problem = core.core_problem(max_batch=max(plan["geodesic_max_batch"], plan["constrained_max_batch"],
-                                                      plan["dtype_batch"], (plan["points_batch"] or 1) + 1, 16))
+            problem = core.core_problem(max_batch=1 + max(plan["geodesic_max_batch"], plan["constrained_max_batch"],
+                                                          plan["dtype_batch"], plan["points_batch"] or 1, 16))
             E = sg.neighborhood_graph(problem[0])
             model, R["core_fit"] = core.fit_timed(sg, problem[0], E, 4, 20)
             _log(f"core model: fit {R['core_fit']['run_s']:.2f} s (compile {R['core_fit']['compile_s']:.2f} s)")
@@ -744,9 +760,12 @@ def main(argv=None) -> dict:
             _log(f"{sec} FAILED: {e!r}")
         if isinstance(R.get(sec), dict):
             R[sec]["section_s"] = time.perf_counter() - t
+            R[sec]["run_date"] = R["machine"]["date"]
+        try:  # plots after every section, so that a run cut short still leaves them
+            R["plots"] = plot(R, a.out / stem.replace("suite_", "", 1))
+        except Exception as e:  # noqa: BLE001
+            R["plots_error"] = repr(e)
         save()
-    R["plots"] = plot(R, a.out / stem.replace("suite_", "", 1))
-    save()
     _log(f"wrote {out_json} and {R['plots']}")
     return R
 
