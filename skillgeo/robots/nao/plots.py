@@ -50,4 +50,27 @@ def plot_swing_trajectories(datasets, path, use_fk: bool = True, title: str = "N
     return path
 
 
-__all__ = ["plot_swing_trajectories"]
+def render_step_over_ball(path, rows: dict, ball=None, soles: dict | None = None, n_frames: int = 5,
+                          backends=None) -> dict:
+    """Offscreen frames of swings over a ball as one PNG strip (a row per swing).
+
+    ``rows``: label -> qpos ``[P, 33]`` of one swing (world); ``n_frames`` evenly spaced poses of each
+    are drawn; ``ball``: ``[4]`` world centre + radius; ``soles``: label -> world sole path ``[P, 3]``
+    drawn as dots.  Returns :func:`skillgeo.sim.render.render_strip`'s dict: the file written, or
+    ``{"skipped": reason}`` where the machine has no offscreen GL (never raises for that).
+    """
+    from skillgeo.robots import nao
+    from skillgeo.sim import render
+
+    labels = list(rows)
+    P = min(len(np.asarray(rows[k])) for k in labels)
+    idx = np.unique(np.linspace(0, P - 1, max(1, int(n_frames))).round().astype(int))
+    q = np.stack([np.asarray(rows[k], float)[idx] for k in labels])
+    markers = None if soles is None else np.stack([np.asarray(soles[k], float) for k in labels])
+    kw = {} if backends is None else {"backends": tuple(backends)}
+    return render.render_strip(nao.model_xml(), q, path, labels=labels, ball=ball, markers=markers,
+                               camera=render.side_camera(ball[:3] if ball is not None else q[0, 0, :3] * [1, 1, 0],
+                                                         distance=0.55), **kw)
+
+
+__all__ = ["plot_swing_trajectories", "render_step_over_ball"]
