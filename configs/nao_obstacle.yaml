@@ -12,7 +12,8 @@ nao_walk:
   restarts: 8
   cv_dims: [1, 2, 3, 4, 5, 6]
   cv_folds: 3
-  cv_penalty: 0.5
+  cv_penalty: 1.0       # CV rule: argmin log10(max(e(d), cv_floor)) + cv_penalty d (skills.cv_dimension)
+  cv_floor: 1.0e-6
   cv_skills: [swing_left]
   n_steps: 32
   step_length: [0.0, 0.12]
@@ -28,5 +29,6 @@ nao_walk:
   mjx_float32: false
   n_cpu_compare: 8
   n_baseline: 4
+  render_frames: 5      # offscreen frames of a step over the ball (skipped without GL)
   figures: true
   progress: true

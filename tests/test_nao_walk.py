@@ -183,3 +183,69 @@ def test_sharded_equals_unsharded():
     assert line, r.stdout[-2000:] + r.stderr[-2000:]
     res = json.loads(line[0][6:])
     assert all(res["close"].values()), res
+
+
+def _pose_rows():
+    q = nao.default_pose()
+    return {"a": np.tile(q, (4, 1)), "b": np.tile(q, (4, 1))}
+
+
+def test_render_step_writes_png_or_skips(tmp_path):
+    from skillgeo.robots.nao import plots
+
+    ball = np.array([0.05, 0.05, 0.01, 0.015])
+    soles = {k: np.tile([0.0, 0.05, 0.02], (4, 1)) for k in ("a", "b")}
+    r = plots.render_step_over_ball(tmp_path / "strip.png", _pose_rows(), ball=ball, soles=soles, n_frames=2)
+    if "skipped" in r:  # a machine without offscreen GL: a reason, no file
+        assert "no offscreen GL context" in r["skipped"] and not (tmp_path / "strip.png").exists()
+    else:
+        assert r["backend"] in ("egl", "osmesa") and (r["rows"], r["frames"]) == (2, 2)
+        assert (tmp_path / "strip.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_render_skips_with_reason(tmp_path, monkeypatch):
+    from skillgeo.robots.nao import plots
+    from skillgeo.sim import render
+
+    r = plots.render_step_over_ball(tmp_path / "x.png", _pose_rows(), n_frames=2, backends=("no-such-gl",))
+    assert "no-such-gl" in r["skipped"] and "MUJOCO_GL" in r["skipped"]  # mujoco's own message
+    monkeypatch.setattr(render, "_one_backend", lambda be, *a: f"{be}: cannot open display")
+    r = plots.render_step_over_ball(tmp_path / "x.png", _pose_rows(), n_frames=2)
+    assert r["skipped"].startswith("no offscreen GL context") and "egl" in r["skipped"] and "osmesa" in r["skipped"]
+    assert not (tmp_path / "x.png").exists()
+    assert "skipped" in render.render_strip("<mujoco/>", np.full((1, 2, 3), np.nan), tmp_path / "y.png")
+
+
+def test_floor_points_below_floor(left_skills, two_steps):
+    b, _, _ = two_steps
+    fp, ok = gen.floor_points(left_skills, 0, np.asarray(b.leg[:, :OPTS.n_swing]), depths=(0.004, 0.012), n=8)
+    assert fp.shape == (2, 16, 11) and ok.mean() > 0.9
+    z = np.asarray(gen.sole_paths(jnp.asarray(fp), 0))[..., 2]
+    assert np.allclose(z[ok].reshape(-1), np.where(np.arange(16) % 2 == 0, -0.004, -0.012)[None].repeat(2, 0)[ok], atol=1e-3)
+    assert np.abs(np.asarray(sk.heldout_error(left_skills.swing(0), fp[0], np.zeros(16, int)))) < 0.05  # on the manifold
+
+
+def _manifold_3d_in_8d(n_traj=16, n_pts=15, seed=0):
+    """Trajectories (straight lines in the chart u in [0, 1]^3) on a curved 3-D surface in R^8, rotated."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0.1, 0.9, (n_traj, 1, 3))
+    v = rng.normal(size=(n_traj, 1, 3))
+    u = a + 0.6 * v / np.linalg.norm(v, axis=-1, keepdims=True) * np.linspace(-0.5, 0.5, n_pts)[None, :, None]
+    u = u.reshape(-1, 3)
+    f = np.concatenate([u, 0.3 * np.sin(2 * u[:, :1]), 0.3 * np.cos(2 * u[:, 1:2]), 0.2 * u[:, :1] * u[:, 2:],
+                        0.2 * u[:, 1:2] ** 2, 0.1 * np.sin(3 * u[:, 2:])], 1)
+    Q, _ = np.linalg.qr(rng.normal(size=(8, 8)))
+    return dict(X=f @ Q.T, task=u, traj=np.repeat(np.arange(n_traj), n_pts))
+
+
+@pytest.mark.timeout(300)
+def test_cv_dimension_finds_known_dimension():
+    s = _manifold_3d_in_8d()
+    cv = sk.cv_dimension(s, (1, 2, 3, 4, 5), 12, key=jax.random.key(0), n_folds=2, restarts=2)
+    assert cv["chosen_dim"] == 3, cv  # the generating dimension, not chosen by us
+    e = np.asarray(cv["heldout_error"])
+    assert e[1] > 30 * e[2] and e[2] < 5 * e[4]  # the knee: dimension 3 explains all but the fit error
+    # the same held-out curve under other prices: free dimensions pick the lowest error, dear ones fewer
+    assert sk.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, restarts=2, penalty=3.0)["chosen_dim"] == 2
+    with pytest.raises(ValueError, match="floor"):
+        sk.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, floor=0.0)

@@ -22,7 +22,9 @@ class NaoWalkConfig:
     Data: ``n_traj_per_leg`` trajectories of ``points_per_phase`` poses per phase (paper: 25 x 20 =
     500 points per manifold); apex range widened to ``apex`` so that the swing manifold contains the
     higher steps obstacle avoidance needs (paper Fig. 8: ~2 -> ~5 cm).  ``data_dir``: load/save
-    ``nao_left.npz``/``nao_right.npz`` there (None: generate in memory).
+    ``nao_left.npz``/``nao_right.npz`` there (None: generate in memory).  ``render_frames``: poses
+    per row of the offscreen-rendered step over the ball (``fig7_step_over_ball.png``; 0: none; a
+    machine without offscreen GL records ``render.skipped`` instead).
     """
 
     seed: int = 0
@@ -35,7 +37,8 @@ class NaoWalkConfig:
     restarts: int = 8
     cv_dims: tuple = (1, 2, 3, 4, 5, 6)
     cv_folds: int = 3
-    cv_penalty: float = 0.5
+    cv_penalty: float = 1.0
+    cv_floor: float = 1e-6
     cv_skills: tuple = ("swing_left",)
     n_steps: int = 32
     step_length: tuple = (0.0, 0.12)
@@ -51,6 +54,7 @@ class NaoWalkConfig:
     mjx_float32: bool = False
     n_cpu_compare: int = 8
     n_baseline: int = 4
+    render_frames: int = 5
     figures: bool = True
     progress: bool = True
 
@@ -142,7 +146,7 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     M["cv"] = {}
     for name in cfg.cv_skills:
         M["cv"][name] = sk.cv_dimension(graphs[name][0], cfg.cv_dims, cfg.n_rbf, key=jax.random.fold_in(key, 7),
-                                        n_folds=cfg.cv_folds, penalty=cfg.cv_penalty, restarts=2)
+                                        n_folds=cfg.cv_folds, penalty=cfg.cv_penalty, floor=cfg.cv_floor, restarts=2)
     M["cv_seconds"] = time.perf_counter() - t
 
     # ---- random steps (half per leg)
@@ -301,6 +305,9 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     log("figures")
     if cfg.figures:
         M["figures"] = _figures(out, graphs, steps, cfg, sole, sole_a, sole_b, centre, radius, lengths, widths, od, n_std, half)
+    if cfg.render_frames > 0:
+        log("render")
+        M["render"] = _render(out, cfg, base, obst_steps, sole, sole_a, sole_b, centre, ball_w, sup0)
     M["total_seconds"] = time.perf_counter() - T0
     M = json.loads(json.dumps(M, default=_json_default))
     (out / "metrics.json").write_text(json.dumps(M, indent=2))
@@ -315,6 +322,22 @@ def _json_default(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     return str(x)
+
+
+def _render(out, cfg, base, obst_steps, sole, sole_a, sole_b, centre, ball_w, sup0):
+    """Offscreen frames of the obstacle case whose task-space swing rises most (rows: unconstrained,
+    joint-space points, task-space FK); ``{"skipped": reason}`` without offscreen GL."""
+    from skillgeo.robots.nao import plots
+
+    k = int(np.argmax(sole_b[:, :, 2].max(1) - sole[:, :, 2].max(1)))
+    off = np.array([sup0[0], sup0[1], 0.0])
+    n = cfg.n_swing
+    rows = {"unconstrained": np.asarray(base.qpos)[k, :n], "joint-space points (paper)": np.asarray(obst_steps["joint"].qpos)[k, :n],
+            "task space via FK": np.asarray(obst_steps["task"].qpos)[k, :n]}
+    soles = {lab: sp[k] + off for lab, sp in zip(rows, (sole, sole_a, sole_b))}
+    r = plots.render_step_over_ball(out / "fig7_step_over_ball.png", rows, ball=ball_w[k], soles=soles,
+                                    n_frames=cfg.render_frames)
+    return {"case": k, **r}
 
 
 def _figures(out, graphs, steps, cfg, sole, sole_a, sole_b, centre, radius, lengths, widths, od, n_std, half):

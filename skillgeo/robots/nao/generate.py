@@ -54,7 +54,7 @@ from skillgeo.geodesic.reach import _reach_one
 from skillgeo.robots.nao import skills as sk
 
 __all__ = ["STEP_STATUS", "StepOptions", "StepBatch", "generate_steps", "random_step_goals",
-           "sole_paths", "ball_distance", "avoid_joint_space", "avoid_task_space", "obstacle_pool",
+           "sole_paths", "ball_distance", "floor_points", "FLOOR_DEPTHS", "avoid_joint_space", "avoid_task_space", "obstacle_pool",
            "default_support_xy", "with_swing"]
 
 STEP_STATUS = {0: "ok", 1: "start outside support", 2: "start not reached", 3: "goal outside support",
@@ -269,15 +269,48 @@ def obstacle_pool(skills: sk.SkillSet, leg: int, rng: np.random.Generator, n_geo
     return np.concatenate([np.asarray(skills.swing(leg).samples), pts])
 
 
+#: Depths (m) below the floor of the joint-space floor no-go points (:func:`floor_points`).
+FLOOR_DEPTHS = (0.004, 0.012)
+
+
+def floor_points(skills: sk.SkillSet, leg: int, swing, *, depths=FLOOR_DEPTHS, n: int = 32, tol: float = 1e-3):
+    """Joint-space floor no-go points: on-manifold poses whose swing sole is below the floor.
+
+    For every point of each swing ``[B, P, 11]`` resampled to ``n`` points and every depth ``h`` of
+    ``depths``, ``skillgeo.reach`` on the swing manifold (started at that point) moves the sole to
+    the point's x-y at height ``-h``.  Returns ``(points [B, n * len(depths), 11], ok [B, ...])``,
+    ok where the reach residual is below ``tol`` (m).  Points beyond the data's support are kept:
+    they only need to be manifold points that a path must not visit.
+    """
+    import skillgeo as sg
+
+    model = skills.swing(leg)
+    dt = model.theta.dtype
+    dense = jax.vmap(lambda p: resample(p, n))(jnp.asarray(swing, dt)) if swing.shape[1] != n else jnp.asarray(swing, dt)
+    B, k = dense.shape[0], len(depths)
+    sole = np.asarray(sole_paths(dense, leg))
+    tgt = np.repeat(sole[:, :, None], k, axis=2)
+    tgt[..., 2] = -np.asarray(depths, float)
+    q0 = np.repeat(np.asarray(dense)[:, :, None], k, axis=2)
+    fk = sk.swing_task_left if leg == 0 else sk.swing_task_right
+    r = sg.reach(model, q0.reshape(-1, sk.D), fk, tgt.reshape(-1, 3), tol=0.1 * tol, max_iter=40)
+    ok = np.asarray(r.residual) < tol
+    return np.asarray(r.q).reshape(B, n * k, sk.D), ok.reshape(B, n * k)
+
+
 def avoid_joint_space(skills: sk.SkillSet, leg: int, steps: StepBatch, centre, radius, pool, *,
                       margin: float = 0.01, opts: StepOptions = StepOptions(), dense: int = 64,
-                      max_iter: int = 1500):
+                      max_iter: int = 1500, floor_depths=FLOOR_DEPTHS):
     """Constrained swings around a ball, the paper's way (module docstring, (a)).
 
     centre [B, 3], radius [B] (frame S).  Obstacle points: every point of ``pool [m, 11]`` and of the
     unconstrained swing resampled to ``dense`` points whose swing sole is within ``radius +
-    margin`` of the centre (padded + masked).  Returns ``(ConstrainedResult, obstacles [B, M, 11],
-    mask [B, M])``.
+    margin`` of the centre, plus the floor: the points of :func:`floor_points` (``floor_depths``;
+    ``()`` leaves them out) and every candidate whose sole is deeper than the shallowest depth,
+    except those within the force range (2.2 segment lengths of the swing) of an endpoint, which
+    would make the endpoints themselves infeasible (padded + masked).  Without the floor the ball
+    points alone let the path escape under the ball, through the floor.
+    Returns ``(ConstrainedResult, obstacles [B, M, 11], mask [B, M])``.
     """
     import skillgeo as sg
 
@@ -289,6 +322,14 @@ def avoid_joint_space(skills: sk.SkillSet, leg: int, steps: StepBatch, centre, r
     sole = np.asarray(sole_paths(jnp.asarray(cand), leg))
     d = np.linalg.norm(sole - np.asarray(centre)[:, None], axis=-1)
     mask = d < (np.asarray(radius) + margin)[:, None]
+    if len(floor_depths):
+        geo = np.asarray(sg.geodesic(model, swing[:, 0], swing[:, -1], n_points=opts.n_swing).path)
+        fp, fok = floor_points(skills, leg, np.concatenate([swing, geo], 1), depths=floor_depths)
+        below = np.concatenate([sole[..., 2] < -min(floor_depths), fok], 1)
+        cand = np.concatenate([cand, fp], 1)
+        seg = np.linalg.norm(np.diff(geo, axis=1), axis=-1).sum(1) / (opts.n_swing - 1)
+        end_d = np.minimum(np.linalg.norm(cand - swing[:, :1], axis=-1), np.linalg.norm(cand - swing[:, -1:], axis=-1))
+        mask = np.concatenate([mask, np.zeros_like(fok)], 1) | (below & (end_d > 2.05 * seg[:, None]))
     mask[:, 0] |= ~mask.any(1)  # constrained_geodesic needs a valid point; flagged below
     res = sg.constrained_geodesic(model, swing[:, 0], swing[:, -1], cand, mask=mask, n_points=opts.n_swing,
                                   max_iter=max_iter)

@@ -38,13 +38,21 @@ trajectories' temporal edges ``(x_k, x_{k+1})`` by the relative tangent reconstr
 
     e(d) = sum_e ||(I - P(xbar_e)) Delta_e||^2 / sum_e ||Delta_e||^2     (P: learnt projector)
 
-(the closed form of err_M of section II-B on unseen data), and the selection score adds a
-complexity penalty linear in the number of model parameters ``f D d``:
+(the closed form of err_M of section II-B on unseen data).  e(d) falls with d (a larger tangent
+space explains more of any difference); on noise-free demonstrations it keeps falling, down to
+rounding error at the dimension of the generating parameters (6 for the swings: start and goal
+x-y, apex, phase), so "lowest held-out error" always picks the largest d, and the choice needs a
+complexity price.  The rule is a penalised score on the log scale of the held-out error,
 
-    score(d) = e(d) + penalty * d / D.
+    score(d) = log10(max(e(d), floor)) + penalty * d,        chosen d = argmin (smallest on ties):
 
-e(d) falls with d (a larger tangent space explains more of any difference); the penalty
-stops the growth once an extra dimension buys less than ``penalty / D`` relative error.
+every dimension costs ``penalty`` decades (default 1: an extra dimension must cut the held-out
+error at least tenfold, a description-length view: the residual's code length grows with
+log e, the model's with its d D f parameters), and errors below ``floor`` (default 1e-6: a
+residual of 0.1% of an unseen motion step's norm, below the fit's own training residual) count
+as exact, so the last drop to rounding error buys nothing.  Relative error and decades make the
+rule scale-free.  (The previous linear score ``e(d) + 0.5 d / D`` priced a dimension at 4.5% of
+the squared motion and stopped at d=2 on the default data.)
 """
 
 from __future__ import annotations
@@ -314,16 +322,20 @@ def heldout_error(model, X, traj) -> float:
 
 
 def cv_dimension(samples: dict, dims=(1, 2, 3, 4, 5, 6), n_rbf: int = 20, *, key, n_folds: int = 5,
-                 penalty: float = 0.5, restarts: int = 4) -> dict:
+                 penalty: float = 1.0, floor: float = 1e-6, restarts: int = 4) -> dict:
     """K-fold (over trajectories) cross-validation of the manifold dimension (module docstring).
 
+    ``samples``: ``X [n, D]``, ``task [n, T]`` (graph task space), ``traj [n]`` (trajectory ids).
+    Chooses the d minimising ``log10(max(e(d), floor)) + penalty * d`` (the smallest on ties).
     Returns ``{"dims", "heldout_error" [len(dims)] (mean over folds), "heldout_error_std",
-    "train_residual", "score", "penalty", "chosen_dim"}``.
+    "train_residual", "score", "penalty", "floor", "rule", "chosen_dim"}``.
     """
     X, task, traj = samples["X"], samples["task"], samples["traj"]
     ids = np.unique(traj)
     if len(ids) < n_folds:
         raise ValueError(f"n_folds: {n_folds} folds need >= {n_folds} trajectories, got {len(ids)}")
+    if not (floor > 0 and penalty >= 0):
+        raise ValueError(f"floor must be > 0 and penalty >= 0, got floor={floor}, penalty={penalty}")
     rng = np.random.default_rng(0)
     folds = np.array_split(rng.permutation(ids), n_folds)
     errs = np.zeros((len(dims), n_folds))
@@ -338,7 +350,8 @@ def cv_dimension(samples: dict, dims=(1, 2, 3, 4, 5, 6), n_rbf: int = 20, *, key
             errs[i, f] = heldout_error(m, X[te], traj[te])
             train[i, f] = float(m.diagnostics.residual)
     mean = errs.mean(1)
-    score = mean + penalty * np.asarray(dims) / X.shape[1]
+    score = np.log10(np.maximum(mean, floor)) + penalty * np.asarray(dims)
+    i = int(np.argmin(score))
     return dict(dims=[int(d) for d in dims], heldout_error=mean.tolist(), heldout_error_std=errs.std(1).tolist(),
-                train_residual=train.mean(1).tolist(), score=score.tolist(), penalty=penalty,
-                chosen_dim=int(dims[int(np.argmin(score))]))
+                train_residual=train.mean(1).tolist(), score=score.tolist(), penalty=penalty, floor=floor,
+                rule=f"argmin log10(max(e, {floor:g})) + {penalty:g} d", chosen_dim=int(dims[i]))
