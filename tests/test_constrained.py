@@ -87,9 +87,11 @@ def test_gradient_wrt_obstacles_matches_finite_differences(cap_model, patch_case
     obs = jnp.asarray(obs[::10])
     shift = jnp.array([0.0, 1.0, 0.0])
 
+    # the force model alone (detour=False): the detour's hard clearance safeguard rests the
+    # path on the constraint by rejected steps, which autodiff does not see
     def length(a):
         r = sg.constrained_geodesic(cap_model, qs, qe, obs + a * shift, differentiable=True, max_iter=150,
-                                    geodesic_max_iter=60)
+                                    geodesic_max_iter=60, detour=False)
         return r.length
 
     a0 = 0.01
@@ -99,6 +101,59 @@ def test_gradient_wrt_obstacles_matches_finite_differences(cap_model, patch_case
     assert np.isfinite(float(g))
     # piecewise smooth (the set of in-range obstacle points changes): 1% agreement
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-2, atol=1e-6)
+
+
+def test_centred_patch_is_no_deadlock(cap_model):
+    """A patch centred on the geodesic: the forces across the path cancel (Algorithm 1 alone
+    stays inside); the graph detour picks a side and the result clears every point."""
+    rng = np.random.default_rng(3)
+    qs = np.array([np.sin(0.8), 0.0, np.cos(0.8)])
+    qe = np.array([-np.sin(0.8), 0.0, np.cos(0.8)])
+    dense = sample_cap(rng, 20000)
+    obs = dense[np.linalg.norm(dense - np.array([0.0, 0.0, 1.0]), axis=1) < 0.2][:300]
+    r = sg.constrained_geodesic(cap_model, qs, qe, obs)
+    paper = sg.constrained_geodesic(cap_model, qs, qe, obs, detour=False, max_iter=300)
+    assert bool(r.detour) and bool(r.constraint_ok) and int(r.status) == 0
+    assert not bool(paper.constraint_ok)
+    # the shortest way round a geodesic disc of radius rho + clearance on the unit sphere is
+    # longer than the great circle by a bounded amount: check it is taut (< 1.6x)
+    assert float(r.geodesic_length) < float(r.length) < 1.6 * float(r.geodesic_length)
+    assert np.abs(np.linalg.norm(np.asarray(r.path), axis=1) - 1).max() <= 0.01
+
+
+def test_detour_matches_scipy_dijkstra(cap_model, patch_case):
+    """The jitted Bellman-Ford detour equals scipy's Dijkstra on the graph without the
+    blocked samples and edges (same length through the samples)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from skillgeo.geodesic.detour import detour_path, detour_vertices
+
+    qs, qe, obs = patch_case
+    X = np.asarray(cap_model.samples)
+    E = np.asarray(cap_model.edges)
+    radius = 0.1
+    # independent blocking: dense sampling of each edge
+    t = np.linspace(0, 1, 201)
+    seg = X[E[:, 0], None, :] * (1 - t[:, None]) + X[E[:, 1], None, :] * t[:, None]  # [E, 201, 3]
+    dmin = np.min(np.linalg.norm(seg[:, :, None, :] - obs[None, None], axis=-1), axis=(1, 2))
+    node_ok = np.min(np.linalg.norm(X[:, None] - obs[None], axis=-1), axis=1) >= radius
+    keep = (dmin >= radius + 1e-9) & node_ok[E[:, 0]] & node_ok[E[:, 1]]
+    w = np.linalg.norm(X[E[keep, 1]] - X[E[keep, 0]], axis=1)
+    n = len(X)
+    G = coo_matrix((np.r_[w, w], (np.r_[E[keep, 0], E[keep, 1]], np.r_[E[keep, 1], E[keep, 0]])), shape=(n, n))
+    s = np.argmin(np.where(node_ok, np.sum((X - qs) ** 2, 1), np.inf))
+    e = np.argmin(np.where(node_ok, np.sum((X - qe) ** 2, 1), np.inf))
+    ref = dijkstra(G.tocsr(), indices=s)[e]
+    args = (cap_model, jnp.asarray(qs), jnp.asarray(qe), jnp.asarray(obs), jnp.ones(len(obs), bool), radius)
+    verts, length, found = detour_vertices(*args)
+    assert bool(found) and int(verts[0]) == s and int(verts[-1]) == e
+    np.testing.assert_allclose(float(length), ref, rtol=1e-9)
+    v = np.asarray(verts)
+    np.testing.assert_allclose(np.sum(np.linalg.norm(np.diff(X[v], axis=0), axis=1)), ref, rtol=1e-9)
+    assert np.all(node_ok[v])
+    path, found = detour_path(*args, 64)
+    assert bool(found) and path.shape == (64, 3)
 
 
 def test_bad_input(cap_model, patch_case):

@@ -141,8 +141,14 @@ def initial_path(model: TangentModel, q_start, q_end, opts: GeodesicOptions):
     return _walk_path(model, q_start, q_end, opts.n_points, n_steps)
 
 
-def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len):
+def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, feasible=None, err_ref="best"):
     """The alternating stick/shorten loop with a safeguard on err_M.
+
+    `limit(old, new) -> new'` (optional) shortens each point's move (a barrier);
+    `feasible(path) -> bool` (optional) is one more acceptance test of an iteration.
+    `err_ref="current"` compares err_M with the last accepted value instead of the
+    lowest (against obstacles err_M may rise a little as the path wraps them).
+    These serve the tightening phase of `constrained_geodesic`.
 
     An iteration that raises err_M above twice the lowest value accepted so far (plus a floor 1e-6 L^2), or takes a
     point farther than `model.support` from every training sample, is rejected and
@@ -162,15 +168,20 @@ def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len):
 
     def step(s: GeodesicState) -> GeodesicState:
         p = trial(s.path, s.scale)
+        if limit is not None:
+            p = limit(s.path, p)
         e = err_manifold(model, p)
         L = path_length(p)
         inside = jnp.all(support_distance(model, p) <= model.support)
         ok = (e <= 2.0 * s.err + 1e-6 * L * L) & jnp.isfinite(e) & inside
+        if feasible is not None:
+            ok = ok & feasible(p)
         p = jnp.where(ok, p, s.path)
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         conv = moved <= tol * jnp.maximum(L, 1e-30)
-        return GeodesicState(p, s.it + 1, moved, conv, jnp.where(ok, jnp.minimum(e, s.err), s.err), scale)
+        new_ref = jnp.minimum(e, s.err) if err_ref == "best" else e
+        return GeodesicState(p, s.it + 1, moved, conv, jnp.where(ok, new_ref, s.err), scale)
 
     def done(s):
         return s.converged | (s.it >= opts.max_iter) | (s.scale < 1e-6)

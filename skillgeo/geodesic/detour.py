@@ -1,0 +1,124 @@
+"""An obstacle-avoiding initial path through the training samples.
+
+Algorithm 1 of the paper bends the unconstrained geodesic away from the
+obstacle points with local forces.  When the no-go patch is wide compared with
+the force range (2 ell) the repulsions inside it cancel, and a patch centred on
+the path is a symmetric deadlock: the forces never decide on which side to
+pass.  A global answer to "which side" is a shortest path on the model's
+neighbourhood graph with the obstacles removed:
+
+* a sample is blocked when an obstacle point lies within `radius` of it,
+* an edge is blocked when its segment passes within `radius` of an obstacle
+  point (point-segment distances from matrix products, [m, E] memory),
+* shortest distances from the free sample nearest q_start by Bellman-Ford
+  relaxation over the edge list (``segment_min``), until nothing changes,
+* the path is walked back through the predecessors and resampled to n points.
+
+The polyline stays outside `radius` of every obstacle point along its sample
+to sample chords; Algorithm 1 then pulls it taut against the obstacle set.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from skillgeo.geodesic.path import resample
+from skillgeo.manifold.model import TangentModel
+
+__all__ = ["detour_path", "detour_vertices", "segment_distances"]
+
+
+def segment_distances(a: jax.Array, b: jax.Array, obstacles: jax.Array) -> jax.Array:
+    """[m, k] distances from obstacle points [m, D] to the segments [a_j, b_j] (a, b [k, D]).
+
+    With v = b - a and t = clip(((o - a) . v) / ||v||^2, 0, 1):
+    ||o - a - t v||^2 = ||o - a||^2 - 2 t (o - a) . v + t^2 ||v||^2, every term a
+    matrix product, so no [m, k, D] difference tensor is formed.
+    """
+    v = b - a
+    vv = jnp.sum(v * v, axis=1)  # [k]
+    oa = obstacles @ a.T  # [m, k]
+    ov = obstacles @ v.T
+    av = jnp.sum(a * v, axis=1)
+    dist_oa2 = jnp.sum(obstacles**2, axis=1)[:, None] - 2.0 * oa + jnp.sum(a * a, axis=1)[None, :]
+    proj = ov - av[None, :]  # (o - a) . v
+    t = jnp.clip(proj / jnp.maximum(vv, jnp.finfo(vv.dtype).tiny)[None, :], 0.0, 1.0)
+    d2 = dist_oa2 - 2.0 * t * proj + t * t * vv[None, :]
+    return jnp.sqrt(jnp.maximum(d2, 0.0))
+
+
+def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
+    """Shortest graph path between the free samples nearest q0 and q1 avoiding the obstacles.
+
+    Returns (verts [N] sample indices s ... t, padded at the front by repeats of s;
+    graph length []; found []).
+    """
+    X = model.samples
+    N = X.shape[0]
+    far = jnp.asarray(jnp.inf, X.dtype)
+
+    def clear_of_obstacles(a, b):  # [k] segments [a, b] at least radius from every valid obstacle
+        d = jnp.where(mask[:, None], segment_distances(a, b, obstacles), far)
+        return jnp.min(d, axis=0) >= radius
+
+    e = model.edges
+    i, j = e[:, 0], e[:, 1]
+    seg_ok = clear_of_obstacles(X[i], X[j])  # [E]
+    node_ok = clear_of_obstacles(X, X)  # [N] (zero-length segments: point distances)
+    ok = seg_ok & node_ok[i] & node_ok[j]
+    w = jnp.where(ok, jnp.sqrt(jnp.sum((X[j] - X[i]) ** 2, axis=1)), far)
+    src = jnp.concatenate([i, j])
+    dst = jnp.concatenate([j, i])
+    w = jnp.concatenate([w, w])
+
+    def nearest_free(q):
+        d = jnp.sum((X - q) ** 2, axis=1)
+        return jnp.argmin(jnp.where(node_ok, d, far))
+
+    s, t = nearest_free(q0), nearest_free(q1)
+    dist0 = jnp.full((N,), far).at[s].set(0.0)
+
+    def relax(dist):
+        return jnp.minimum(dist, jax.ops.segment_min(dist[src] + w, dst, num_segments=N))
+
+    def body(c):
+        dist, _, it = c
+        new = relax(dist)
+        return new, jnp.any(new < dist), it + 1
+
+    dist, _, _ = jax.lax.while_loop(lambda c: c[1] & (c[2] < N), body, (dist0, jnp.asarray(True), 0))
+    found = jnp.isfinite(dist[t]) & node_ok[s] & node_ok[t]
+
+    # predecessor of v: the source of an incoming edge that attains dist[v]
+    cand = dist[src] + w
+    tight = (cand <= dist[dst]) & jnp.isfinite(cand)
+    pred = jax.ops.segment_max(jnp.where(tight, src, -1), dst, num_segments=N)
+
+    def hop(v, _):
+        nxt = jnp.where((v == s) | (pred[v] < 0), v, pred[v])
+        return nxt, v
+
+    _, verts = jax.lax.scan(hop, t, None, length=N)  # t, pred(t), ..., s, s, ...
+    return verts[::-1], dist[t], found
+
+
+def detour_path(model: TangentModel, q0, q1, obstacles, mask, radius, n_points: int):
+    """Shortest graph path q0 -> q1 that keeps `radius` from valid obstacle points.
+
+    Args:
+      model: fitted model (its samples [N, D] and edges [E, 2]).
+      q0, q1: [D] endpoints.  obstacles: [m, D], mask: [m] validity.
+      radius: [] required distance of samples and edges from the obstacles.
+      n_points: points of the resampled path.
+
+    Returns:
+      (path [n_points, D], found []) where found is False when the obstacles cut
+      every graph path (then the path is the straight chord and should not be used).
+    """
+    X = model.samples
+    verts, _, found = detour_vertices(model, q0, q1, obstacles, mask, radius)
+    poly = jnp.concatenate([q0[None], X[verts], q1[None]])
+    path = resample(poly, n_points)
+    chord = q0 + jnp.linspace(0.0, 1.0, n_points, dtype=X.dtype)[:, None] * (q1 - q0)
+    return jnp.where(found, path, chord), found
