@@ -18,6 +18,7 @@ arm3:
   n_points: 32
   n_constrained: 8
   disc_radius: 0.02            # task-space no-go disc across the unconstrained path
-  disc_path_frac: 0.05         # ... at most this fraction of the path's task-space length
+  disc_path_frac: 1.0          # ... at most this fraction of the path's task-space length
+  disc_offset: 0.0             # centre on the path (0) or off it by up to this x radius
   n_obstacle_points: 40
   clearance_extent_frac: 0.0   # required clearance = max(2 ell, this x the patch extent); 0: the paper's 2 ell

@@ -48,7 +48,8 @@ class Arm3Config:
     n_constrained: int = field(default=8, metadata={"range": (0, 100000)})
     disc_radius: float = field(default=0.02, metadata={"range": (1e-3, 1.0)})
     n_obstacle_points: int = field(default=40, metadata={"range": (1, 10000)})
-    disc_path_frac: float = field(default=0.05, metadata={"range": (1e-4, 1.0)})
+    disc_path_frac: float = field(default=1.0, metadata={"range": (1e-4, 1.0)})
+    disc_offset: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
     clearance_extent_frac: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
     constrained_max_iter: int = field(default=2000, metadata={"range": (1, 100000)})
     true_geodesic_points: int = field(default=128, metadata={"range": (8, 4096)})
@@ -110,11 +111,11 @@ def cross_validate(X, task, dim, n_rbfs, widths, folds, key, restarts=4, max_ite
 
 
 def _obstacle_case(arm, geo_path, rng, cfg: Arm3Config):
-    """A no-go patch: q* of task points uniform in a disc centred on the path's task-space midpoint.
+    """A no-go patch: q* of task points uniform in a disc across the path's task-space midpoint.
 
-    The disc radius is cfg.disc_radius, but at most `disc_path_frac` of the path's task-space
-    length: the forces of Algorithm 1 act within 2 ell of the path's own spacing, and a patch
-    much wider than that relative to a short path cancels its own repulsion inside it."""
+    The disc radius is cfg.disc_radius, at most `disc_path_frac` of the path's task-space
+    length and 0.6 x the distance to either end; its centre lies on the path, or off it
+    along the normal by up to `disc_offset` x the radius (uniformly at random)."""
     from skillgeo.robots import planar_arm
 
     x_path = np.asarray(planar_arm.fk(arm, jnp.asarray(geo_path)))
@@ -126,9 +127,7 @@ def _obstacle_case(arm, geo_path, rng, cfg: Arm3Config):
     r = min(cfg.disc_radius, cfg.disc_path_frac * task_len)
     ends = np.linalg.norm(x_path[[0, -1]] - centre, axis=1)
     r = min(r, 0.6 * ends.min())
-    # across the path, its centre off the path by up to half its radius (a disc centred
-    # exactly on the path is a symmetric deadlock: the repulsions across the path cancel)
-    centre = centre + rng.uniform(-0.5, 0.5) * r * normal
+    centre = centre + rng.uniform(-cfg.disc_offset, cfg.disc_offset) * r * normal
     R = 0.98 * arm.reach
     pts = []
     while len(pts) < cfg.n_obstacle_points:
