@@ -1,4 +1,4 @@
-"""The arm notebook runs top to bottom (small setting)."""
+"""The notebooks run top to bottom (small setting)."""
 
 import os
 from pathlib import Path
@@ -8,15 +8,28 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.timeout(600)
-def test_arm3_notebook_executes(tmp_path, monkeypatch):
+def _execute_small(name, tmp_path, monkeypatch) -> str:
+    """Run notebooks/<name> with SKILLGEO_NB_SMALL=1 in tmp_path; returns its printed text."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     monkeypatch.setenv("SKILLGEO_NB_SMALL", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = nbformat.read(ROOT / "notebooks" / "arm3.ipynb", as_version=4)
+    nb = nbformat.read(ROOT / "notebooks" / name, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}})
     client.execute()
-    outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    return "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+
+
+@pytest.mark.timeout(600)
+def test_arm3_notebook_executes(tmp_path, monkeypatch):
+    outputs = _execute_small("arm3.ipynb", tmp_path, monkeypatch)
     assert "manifold error mean/max" in outputs and "status 0" in outputs
     assert os.environ["SKILLGEO_NB_SMALL"] == "1"
+
+
+@pytest.mark.timeout(600)
+def test_nao_walk_notebook_executes(tmp_path, monkeypatch):
+    outputs = _execute_small("nao_walk.ipynb", tmp_path, monkeypatch)
+    assert "status: ['ok', 'ok']" in outputs and "chosen d =" in outputs
+    assert "joint-space points" in outputs and "MJX/CPU outcome agreement 100%" in outputs
+    assert "'file': 'step_over_ball.png'" in outputs or "'skipped': 'no offscreen GL context" in outputs
