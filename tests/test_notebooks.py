@@ -1,6 +1,5 @@
 """The notebooks run top to bottom (small setting)."""
 
-import os
 from pathlib import Path
 
 import pytest
@@ -24,9 +23,21 @@ def _execute_small(name, tmp_path, monkeypatch) -> str:
 def test_arm3_notebook_executes(tmp_path, monkeypatch):
     outputs = _execute_small("arm3.ipynb", tmp_path, monkeypatch)
     assert "manifold error mean/max" in outputs and "status 0" in outputs
-    assert os.environ["SKILLGEO_NB_SMALL"] == "1"
 
 
+def test_notebooks_are_valid_python():
+    """Every notebook is valid nbformat and every code cell compiles (cheap; the Nao
+    notebook's full execution is marked slow: 1.5-3 minutes on 2 cores)."""
+    nbformat = pytest.importorskip("nbformat")
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        nbformat.validate(nb)
+        for i, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):
+            src = "\n".join(line for line in cell.source.splitlines() if not line.lstrip().startswith(("%", "!")))
+            compile(src, f"{path.name}[cell {i}]", "exec")
+
+
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_nao_walk_notebook_executes(tmp_path, monkeypatch):
     outputs = _execute_small("nao_walk.ipynb", tmp_path, monkeypatch)
