@@ -57,7 +57,7 @@ PLANS = {
         "fit": {"n": (100, 250, 500, 1000), "D": (6, 12, 20), "dim": (2, 4, 6), "n_rbf": (10, 20, 40)},
         "points": (8, 20, 64), "points_batch": None,
         "geodesic_max_batch": 64, "constrained_max_batch": 16, "dtype_batch": 16,
-        "isomap_n": (500,), "mjx_batches": (2,), "mjx_cpu_n": 2, "trf_reps": 2, "reps": 2, "max_call_s": 20.0,
+        "isomap_n": (500,), "mjx_batches": (2,), "mjx_cpu_n": 2, "trf_reps": 3, "reps": 2, "max_call_s": 20.0,
     },
     "quick_gpu": {
         "fit": {"n": (100, 500, 2000), "D": (6, 12, 30), "dim": (2, 4, 8), "n_rbf": (10, 20, 80)},
@@ -401,22 +401,28 @@ def bench_hlo(sg, plan, problem, model):
 
 
 def bench_trf(sg, core, plan, problem, model, geo_res):
+    """scipy TRF per path, with our single and best-batch figures re-measured right beside it (the
+    same minutes of a shared machine), as ratios."""
     _, QA, QB, _ = problem
+    single = lambda: sg.geodesic(model, QA[1], QB[1], n_points=20).path  # noqa: E731
+    ours_before = core.measure(single, reps=5)["run_s"]
     per, info = core.trf_baseline(model, QA, QB, 20, reps=plan["trf_reps"])
+    ours_after = core.measure(single, reps=5)["run_s"]
     lengths = np.asarray(info["lengths"])
     ours = np.asarray(sg.geodesic(model, QA[1:1 + len(lengths)], QB[1:1 + len(lengths)], n_points=20).length, float)
+    ours_single = 0.5 * (ours_before + ours_after)
     out = {"scipy_trf_per_path_s": per, "reps": plan["trf_reps"], "nfev": info["nfev"], "njev": info["njev"],
-           "length_ratio_ours_over_trf": (ours / lengths).tolist()}
+           "length_ratio_ours_over_trf": (ours / lengths).tolist(),
+           "ours_single_s_before_after": [ours_before, ours_after], "speedup_single_vs_trf": per / ours_single}
     if geo_res:
-        single = geo_res["geodesic_single"]["run_s"]
-        best = geo_res["geodesic_best_throughput"]
-        out["speedup_single_vs_trf"] = per / single
-        out["speedup_batched_vs_trf"] = per * best["paths_per_s"]
-        out["speedup_batched_at_batch"] = best["batch"]
-        c_best = geo_res["constrained_best_throughput"]
-        out["speedup_constrained_batched_vs_trf_geodesic"] = per * c_best["paths_per_s"]
+        b = geo_res["geodesic_best_throughput"]["batch"]
+        r = core.measure(lambda: sg.geodesic(model, QA[1:1 + b], QB[1:1 + b], n_points=20).path, reps=plan["reps"],
+                         max_s=plan["max_call_s"])
+        out["ours_batched_paths_per_s"] = b / r["run_s"]
+        out["speedup_batched_vs_trf"] = per * b / r["run_s"]
+        out["speedup_batched_at_batch"] = b
         _log(f"scipy TRF {per * 1e3:.1f} ms/path: {out['speedup_single_vs_trf']:.0f}x single, "
-             f"{out['speedup_batched_vs_trf']:.0f}x batched")
+             f"{out['speedup_batched_vs_trf']:.0f}x batched (batch {b})")
     return out
 
 
