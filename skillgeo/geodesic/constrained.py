@@ -49,7 +49,9 @@ cases: Algorithm 1 alone cleared 17/20 and ran to its iteration cap, with this
 * Feasibility safeguard.  Once the path clears every obstacle point, an
   Algorithm 1 iteration that re-enters the clearance is rejected and the step
   sizes halve (accepted iterations grow them back); below a factor 1e-3 the
-  path is at rest against the obstacles and counts as converged.
+  path is at rest against the obstacles and counts as converged, as does a clear
+  path whose length changed by <= 1e-5 (relative) in 10 iterations in a row
+  (near the obstacles the forces and the safeguard can cycle forever).
 """
 
 from __future__ import annotations
@@ -131,6 +133,10 @@ class ConstrainedOptions:
 
 
 _MIN_SCALE = 1e-3  # the safeguard gives up shrinking the steps below this factor
+# a clear path whose length changed by <= _STALL_TOL (relative) for _STALL_ITERS iterations
+# in a row is at rest: the forces and the safeguard can cycle with moves above tol forever
+_STALL_TOL = 1e-5
+_STALL_ITERS = 10
 
 
 class ConstrainedState(NamedTuple):
@@ -140,6 +146,8 @@ class ConstrainedState(NamedTuple):
     min_clear: jax.Array  # clearance of the path's segments from the obstacles
     clear: jax.Array  # min_clear >= the required clearance
     scale: jax.Array  # step-size factor of the feasibility safeguard
+    length: jax.Array  # path length
+    stall: jax.Array  # consecutive iterations that changed the length by <= tol_len
     converged: jax.Array
 
 
@@ -208,22 +216,31 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
     def clear_of(p):
         return clearance(p, obstacles, mask)
 
+    # an endpoint inside the clearance makes the problem infeasible: no iterations (status 3)
+    end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
+    infeasible = end_d < clear_r
+
     path0, used_detour = geo.path, jnp.asarray(False)
     if opts.detour:
-        # The geodesic when it already keeps r_inf, else the graph detour around the patch.
-        detour, found = detour_path(
-            jax.lax.stop_gradient(model), jax.lax.stop_gradient(q_start), jax.lax.stop_gradient(q_end),
-            jax.lax.stop_gradient(obstacles), mask, jax.lax.stop_gradient(r_inf), n,
-        )
-        used_detour = found & (clear_of(geo.path) < r_inf)
-        # Tighten the detour: the geodesic's stick/shorten iterations, each point's move
-        # stopped at r_inf from the obstacles, an iteration re-entering the clearance rejected.
-        tight = _optimise(
-            model, detour, opts.geodesic, g_tol, g_eta_s, g_eta_l,
-            limit=lambda old, new: keep_segments_clear(old, new, obstacles, mask, r_inf),
-            feasible=lambda p: clear_of(p) >= clear_r, err_ref="current",
-        )
-        path0 = jnp.where(used_detour, tight.path, geo.path)
+        # The geodesic when it already keeps r_inf, else the graph detour around the patch,
+        # tightened by the geodesic's stick/shorten iterations in which a point move that
+        # brings a segment within r_inf is undone and an iteration leaving the clearance is
+        # rejected.  (lax.cond: a clear geodesic pays for none of it.)
+        def tighten(detour):
+            return _optimise(
+                model, detour, opts.geodesic, g_tol, g_eta_s, g_eta_l,
+                limit=lambda old, new: keep_segments_clear(old, new, obstacles, mask, r_inf),
+                feasible=lambda p: clear_of(p) >= clear_r, err_ref="current",
+            ).path
+
+        def around():
+            detour, found = detour_path(
+                jax.lax.stop_gradient(model), jax.lax.stop_gradient(q_start), jax.lax.stop_gradient(q_end),
+                jax.lax.stop_gradient(obstacles), mask, jax.lax.stop_gradient(r_inf), n,
+            )
+            return jax.lax.cond(found, tighten, lambda _: geo.path, detour), found
+
+        path0, used_detour = jax.lax.cond((clear_of(geo.path) < r_inf) & ~infeasible, around, lambda: (geo.path, jnp.asarray(False)))
 
     def trial(p, scale):
         Q = frames(model, p)
@@ -251,24 +268,25 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         clear = cl >= clear_r
-        conv = clear & ((moved <= tol * ell) | (scale < _MIN_SCALE))
-        return ConstrainedState(p, s.it + 1, moved, cl, clear, scale, conv)
+        L = path_length(p)
+        stall = jnp.where(jnp.abs(L - s.length) <= _STALL_TOL * L, s.stall + 1, 0)
+        conv = clear & ((moved <= tol * ell) | (scale < _MIN_SCALE) | (stall >= _STALL_ITERS))
+        return ConstrainedState(p, s.it + 1, moved, cl, clear, scale, L, stall, conv)
 
     def done(s):
-        return s.converged | (s.it >= opts.max_iter) | (s.scale < _MIN_SCALE)
+        return s.converged | (s.it >= opts.max_iter) | (s.scale < _MIN_SCALE) | infeasible
 
     dt = geo.path.dtype
     cl0 = clear_of(path0)
     # a geodesic that already keeps r_inf from every obstacle feels no force: it is the answer
     s0 = ConstrainedState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), cl0, cl0 >= clear_r,
-                          jnp.asarray(1.0, dt), ~used_detour & (cl0 >= r_inf))
+                          jnp.asarray(1.0, dt), path_length(path0), jnp.asarray(0), ~used_detour & (cl0 >= r_inf))
     s = iterate(step, done, s0, opts.max_iter, opts.geodesic.differentiable)
 
     cl = clear_of(s.path)
     ok = cl >= clear_r * (1.0 - 1e-9)
-    end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
     finite = jnp.all(jnp.isfinite(s.path))
-    status = jnp.where(~finite, 2, jnp.where(end_d < clear_r, 3, jnp.where(s.converged, 0, 1)))
+    status = jnp.where(~finite, 2, jnp.where(infeasible, 3, jnp.where(s.converged, 0, 1)))
     return ConstrainedResult(
         path=s.path,
         length=path_length(s.path),

@@ -52,7 +52,7 @@ def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
     """Shortest graph path between the free samples nearest q0 and q1 avoiding the obstacles.
 
     Returns (verts [N] sample indices s ... t, padded at the front by repeats of s;
-    graph length []; found []).
+    graph length []; found []).  Unreachable t: found is False and verts is not a path.
     """
     X = model.samples
     N = X.shape[0]
@@ -95,12 +95,18 @@ def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
     tight = (cand <= dist[dst]) & jnp.isfinite(cand)
     pred = jax.ops.segment_max(jnp.where(tight, src, -1), dst, num_segments=N)
 
-    def hop(v, _):
-        nxt = jnp.where((v == s) | (pred[v] < 0), v, pred[v])
-        return nxt, v
+    # walk back t -> s into the tail of a buffer pre-filled with s (a while_loop: as many
+    # steps as the path has hops, not N)
+    def walk(c):
+        v, k, buf = c
+        return pred[v], k - 1, buf.at[k].set(v)
 
-    _, verts = jax.lax.scan(hop, t, None, length=N)  # t, pred(t), ..., s, s, ...
-    return verts[::-1], dist[t], found
+    def more(c):
+        v, k, _ = c
+        return (v != s) & (v >= 0) & (k >= 0)
+
+    _, _, verts = jax.lax.while_loop(more, walk, (t.astype(pred.dtype), jnp.asarray(N - 1, pred.dtype), jnp.full((N,), s, dtype=pred.dtype)))
+    return verts, dist[t], found
 
 
 def detour_path(model: TangentModel, q0, q1, obstacles, mask, radius, n_points: int):
