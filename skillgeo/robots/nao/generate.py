@@ -33,7 +33,7 @@ must keep ``||p_sw^S - c|| >= r + margin``, the paper's foot-midpoint-vs-circle 
   every interior point with ``h < skin`` is moved by the Gauss-Newton step
   ``dq = (skin - h) P g / ||P g||^2`` (``g = grad h``, ``P`` the learnt tangent projector), then
   curvature smoothing and a length (Sobolev) step in the tangent space and a stick step on err_M
-  (helpers of :mod:`skillgeo.geodesic.path`), for a fixed number of iterations (lax.scan).
+  (helpers of :mod:`skillgeo.geodesic.path`), until at rest with every constraint met (a while_loop).
 """
 
 from __future__ import annotations
@@ -345,6 +345,9 @@ def _default_params(dt):
     return tuple(jnp.asarray(v, dt) for v in (0.01, 0.002, 0.5, 0.2, 0.05, 0.5))
 
 
+_REFINE_TOL = 1e-3  # _refine_one stops when an iteration changes the path length by less than this (relative)
+
+
 def _refine_one(model, path0, centre, radius, leg: int, n_iter: int, min_apex, margin, skin, gamma, gamma_c,
                 eta_len, eta_stick):
     """Task-space constraints pulled back through the FK onto the learnt tangent spaces.
@@ -354,8 +357,9 @@ def _refine_one(model, path0, centre, radius, leg: int, n_iter: int, min_apex, m
       floor:                 h_f,i(q) = p_sw^S(q)_z - min_apex sin(pi s_i)
     Per iteration: GN push ``dq_i = sum_h (skin - h)_+ P g_h / ||P g_h||^2`` (g_h = grad h),
     trust-region clipped; curvature smoothing ``gamma_c s^2 P (C_i - Cbar)``; a Sobolev length step
-    on the points where no constraint is active; a stick step on err_M.  Returns (path, ball
-    clearance ||p - c|| - r min over via points).
+    on the points where no constraint is active; a stick step on err_M.  Up to n_iter
+    iterations (a while_loop): it stops once every constraint holds (within skin / 2) and an
+    iteration changes the path length by less than 1e-3 (relative).  Returns (path, ball clearance ||p - c|| - r min over via points).
     """
     n = path0.shape[0]
     dt = path0.dtype
@@ -378,7 +382,9 @@ def _refine_one(model, path0, centre, radius, leg: int, n_iter: int, min_apex, m
         dq = jnp.sum((viol / jnp.maximum(jnp.sum(pg * pg, -1), 1e-12))[..., None] * pg, axis=1)
         return dq, jnp.any(hv <= skin, axis=1)
 
-    def step(p, _):
+    def step(c):
+        p0, it, _ = c
+        p = p0
         Q = frames(model, p)
         dq, _ = pushes(p, Q)
         p = p.at[1:-1].add(clip_moves(gamma * dq, p))
@@ -392,9 +398,17 @@ def _refine_one(model, path0, centre, radius, leg: int, n_iter: int, min_apex, m
         sl = tangential(Q[1:-1], Linv @ tangential(Q[1:-1], glen))
         p = p.at[1:-1].add(-clip_moves(jnp.where(active[:, None], 0.0, eta_len * sl), p))
         p = stick_step(model, p, frames(model, p), Linv, eta_stick)
-        return p, None
+        L0, L1 = path_length(p0), path_length(p)
+        return p, it + 1, jnp.abs(L1 - L0) / jnp.maximum(L1, 1e-30)
 
-    p, _ = jax.lax.scan(step, path0, None, length=n_iter)
+    def more(c):
+        p, it, change = c
+        hv = jax.vmap(hs)(p[1:-1], zmin)
+        # stop early once every constraint holds (within half the skin) and the length is at rest:
+        # after that the smoothing and length steps only creep (measured: 1e-4 relative per iteration)
+        return (it < n_iter) & ((change > _REFINE_TOL) | jnp.any(hv < -0.5 * skin))
+
+    p, _, _ = jax.lax.while_loop(more, step, (path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt)))
     sole = jax.vmap(lambda q: sk.swing_sole_rel(q, leg))(p)
     clear = jnp.min(safe_norm(sole - centre)) - radius
     return p, clear
