@@ -70,7 +70,7 @@ class StepOptions:
     n_swing / n_shift: via points of each geodesic; reach_tol (m, sole) and shift_tol (m, sole +
     COM: the data's COM tolerance is 1 mm) and reach_iter of the reaches; geo_iter: geodesic
     iterations; min_apex (m): floor clearance profile ``z_i >= min_apex sin(pi i / (n - 1))``
-    enforced on the swing by :func:`_refine_one` for lift_iter iterations (0 disables: the raw
+    enforced on the swing by :func:`_refine_one` for up to lift_iter iterations (0 disables: the raw
     geodesic then slides the sole along the floor, see the module docstring).
     """
 
@@ -81,7 +81,7 @@ class StepOptions:
     reach_iter: int = 60
     geo_iter: int = 300
     min_apex: float = 0.015
-    lift_iter: int = 150
+    lift_iter: int = 80  # at most; measured on 64 random steps: profile met with >= 0.9 mm to spare, as with 150
 
 
 @partial(
