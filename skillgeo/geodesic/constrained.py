@@ -104,7 +104,8 @@ class ConstrainedResult:
     status [] (STATUS); min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
-    unconstrained start; max_curvature [] max ||C_i||; err_manifold []."""
+    unconstrained geodesic; max_curvature [] max ||C_i||; err_manifold [];
+    detour [] the start was the graph detour (the geodesic came within the force range)."""
 
     path: jax.Array
     length: jax.Array
@@ -147,7 +148,7 @@ class ConstrainedState(NamedTuple):
     clear: jax.Array  # min_clear >= the required clearance
     scale: jax.Array  # step-size factor of the feasibility safeguard
     length: jax.Array  # path length
-    stall: jax.Array  # consecutive iterations that changed the length by <= tol_len
+    stall: jax.Array  # consecutive iterations that changed the length by <= _STALL_TOL
     converged: jax.Array
 
 
