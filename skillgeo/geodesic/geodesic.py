@@ -144,7 +144,7 @@ def initial_path(model: TangentModel, q_start, q_end, opts: GeodesicOptions):
 def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, feasible=None, err_ref="best"):
     """The alternating stick/shorten loop with a safeguard on err_M.
 
-    `limit(old, new) -> new'` (optional) shortens each point's move (a barrier);
+    `limit(old, new) -> new'` (optional) adjusts each trial path (e.g. undoes point moves);
     `feasible(path) -> bool` (optional) is one more acceptance test of an iteration.
     `err_ref="current"` compares err_M with the last accepted value instead of the
     lowest (against obstacles err_M may rise a little as the path wraps them).
