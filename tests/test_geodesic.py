@@ -120,3 +120,12 @@ def test_gradient_of_length_wrt_end_matches_finite_differences(cap_model):
     ga = jax.grad(gc)(a0)
     np.testing.assert_allclose(float(g), float(fd), rtol=2e-3)
     np.testing.assert_allclose(float(g), float(ga), rtol=2e-2)
+
+
+@pytest.mark.parametrize("n", [3, 4, 20, 65])
+def test_inv_laplacian_closed_form_equals_numpy_inverse(n):
+    from skillgeo.geodesic.path import inv_laplacian
+
+    m = n - 2
+    L = 2 * np.eye(m) - np.eye(m, k=1) - np.eye(m, k=-1)
+    np.testing.assert_allclose(np.asarray(inv_laplacian(n, jnp.float64)), np.linalg.inv(2 * L), rtol=1e-12, atol=1e-14)

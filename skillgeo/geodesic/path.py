@@ -73,11 +73,15 @@ def inv_laplacian(n: int, dtype) -> jax.Array:
     L = tridiag(-1, 2, -1) is the discrete Laplacian with fixed endpoints; using
     (2L)^{-1} as a preconditioner turns a gradient step into a Sobolev (H^1)
     gradient step, so the slowest (longest-wavelength) modes of the path no
-    longer need O(n^2) iterations.
+    longer need O(n^2) iterations.  In closed form (the discrete Green's function,
+    1-based i, j, m = n - 2):  (L^{-1})_ij = min(i, j) (m + 1 - max(i, j)) / (m + 1),
+    so no LU factorisation enters the compiled programs.
     """
     m = n - 2
-    L = 2.0 * jnp.eye(m, dtype=dtype) - jnp.eye(m, k=1, dtype=dtype) - jnp.eye(m, k=-1, dtype=dtype)
-    return jnp.linalg.inv(2.0 * L)
+    i = jnp.arange(1, m + 1, dtype=dtype)
+    lo = jnp.minimum(i[:, None], i[None, :])
+    hi = jnp.maximum(i[:, None], i[None, :])
+    return lo * (m + 1 - hi) / (2.0 * (m + 1))
 
 
 def err_manifold(model: TangentModel, path: jax.Array) -> jax.Array:
