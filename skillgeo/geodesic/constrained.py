@@ -72,7 +72,7 @@ from skillgeo.geodesic.geodesic import (
     check_endpoints,
     concrete_or_traced,
 )
-from skillgeo.geodesic.detour import detour_path, segment_distances
+from skillgeo.geodesic.detour import detour_path, segment_clearances
 from skillgeo.geodesic.path import (
     err_manifold,
     frames,
@@ -154,8 +154,7 @@ class ConstrainedState(NamedTuple):
 
 def clearance(path, obstacles, mask) -> jax.Array:
     """Smallest distance [] from the segments of path [n, D] to valid obstacles [m, D]."""
-    d = segment_distances(path[:-1], path[1:], obstacles)
-    return jnp.min(jnp.where(mask[:, None], d, jnp.inf))
+    return jnp.min(segment_clearances(path[:-1], path[1:], obstacles, mask))
 
 
 def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
@@ -163,8 +162,7 @@ def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
     of a valid obstacle point to their old positions (a few passes, as reverting a point
     changes its segments): a local rejection, so one blocked point does not stall the rest."""
     def one(p, _):
-        d = jnp.min(jnp.where(mask[:, None], segment_distances(p[:-1], p[1:], obstacles), jnp.inf), axis=0)
-        bad = d < clear_r
+        bad = segment_clearances(p[:-1], p[1:], obstacles, mask) < clear_r
         bad_pt = jnp.concatenate([bad[:1], bad[:-1] | bad[1:], bad[-1:]])
         return jnp.where(bad_pt[:, None], old, p), None
 

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from skillgeo.geodesic.path import resample
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["detour_path", "detour_vertices", "segment_distances"]
+__all__ = ["detour_path", "detour_vertices", "segment_clearances", "segment_distances"]
 
 
 def segment_distances(a: jax.Array, b: jax.Array, obstacles: jax.Array) -> jax.Array:
@@ -48,6 +48,12 @@ def segment_distances(a: jax.Array, b: jax.Array, obstacles: jax.Array) -> jax.A
     return jnp.sqrt(jnp.maximum(d2, 0.0))
 
 
+def segment_clearances(a: jax.Array, b: jax.Array, obstacles: jax.Array, mask: jax.Array) -> jax.Array:
+    """[k] distance from each segment [a_j, b_j] to its nearest valid obstacle point (inf if none)."""
+    d = jnp.where(mask[:, None], segment_distances(a, b, obstacles), jnp.inf)
+    return jnp.min(d, axis=0)
+
+
 def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
     """Shortest graph path between the free samples nearest q0 and q1 avoiding the obstacles.
 
@@ -59,8 +65,7 @@ def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
     far = jnp.asarray(jnp.inf, X.dtype)
 
     def clear_of_obstacles(a, b):  # [k] segments [a, b] at least radius from every valid obstacle
-        d = jnp.where(mask[:, None], segment_distances(a, b, obstacles), far)
-        return jnp.min(d, axis=0) >= radius
+        return segment_clearances(a, b, obstacles, mask) >= radius
 
     e = model.edges
     i, j = e[:, 0], e[:, 1]
