@@ -43,3 +43,21 @@ def test_names_and_estimates():
     assert run.gpu_slug("NVIDIA H200") == "h200"
     e = run.fit_memory_estimate(500, 12, 4, 20, 2573, 8, 4)
     assert e["edges_padded"] == 3072 and e["total_bytes"] > e["inputs_bytes"] > 0
+
+
+def test_nao_mjx_summary_has_the_issue_keys():
+    """The committed GPU run's metrics summarise to the keys #6 asks for, with the ratios recomputed."""
+    import json
+
+    from benchmarks.nao_mjx_summary import summary
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    m = json.loads((root / "nao_walk_gpu_h100" / "metrics.json").read_text())
+    s = summary(m, device_kind="test GPU")
+    for k in ("n_steps", "stable_fraction", "median_foot_error_m", "max_step_length_m", "steps_per_s", "device"):
+        assert k in s, k
+    assert s["device"] == "test GPU" and s["n_steps"] == m["mjx"]["n_random_steps"]
+    ratio = m["cpu_agreement"]["cpu_s_per_rollout"] / m["cpu_agreement"]["mjx_s_per_rollout_batched"]
+    assert abs(s["speedup_vs_cpu_serial"] - ratio) < 1e-9 * ratio
+    committed = json.loads((root / "nao_mjx_gpu.json").read_text())
+    assert committed["n_steps"] == s["n_steps"] and committed["stable_fraction"] == s["stable_fraction"]

@@ -106,7 +106,8 @@ def run_nao_walk(cfg=None, out_dir: Path | str = Path("out/nao_walk")) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     M: dict = {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
-               "device": str(jax.devices()[0]), "jax": jax.__version__}
+               "device": str(jax.devices()[0]),
+         "device_kind": jax.devices()[0].device_kind, "jax": jax.__version__}
     T0 = time.perf_counter()
 
     def log(msg):

@@ -78,6 +78,7 @@ from skillgeo.geodesic.path import (
     frames,
     inv_laplacian,
     iterate,
+    path_frames,
     path_length,
     safe_norm,
     stick_step,
@@ -138,6 +139,8 @@ _MIN_SCALE = 1e-3  # the safeguard gives up shrinking the steps below this facto
 # in a row is at rest: the forces and the safeguard can cycle with moves above tol forever
 _STALL_TOL = 1e-5
 _STALL_ITERS = 10
+_GTOL = 1e-6
+_TTOL = 1e-6
 
 
 class ConstrainedState(NamedTuple):
@@ -227,7 +230,7 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
         # rejected.  (lax.cond: a clear geodesic pays for none of it.)
         def tighten(detour):
             return _optimise(
-                model, detour, opts.geodesic, g_tol, g_eta_s, g_eta_l,
+                model, detour, opts.geodesic, _TTOL, g_eta_s, g_eta_l,
                 limit=lambda old, new: keep_segments_clear(old, new, obstacles, mask, r_inf),
                 feasible=lambda p: clear_of(p) >= clear_r, err_ref="current",
             ).path
@@ -253,7 +256,8 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
                 g = tangential(Q[1:-1], 2.0 * (Linv @ g))
             p = p.at[1:-1].add(scale * gamma_c * g)
         if opts.stick:
-            p = stick_step(model, p, frames(model, p), Linv, scale * eta_stick)
+            Qp, Qm = path_frames(model, p)
+            p = stick_step(model, p, Qp, Linv, scale * eta_stick, Qm=Qm)
         return p
 
     def step(s: ConstrainedState) -> ConstrainedState:
@@ -382,6 +386,6 @@ def constrained_geodesic(
     dt = model.theta.dtype
     params = tuple(
         jnp.asarray(v, dt)
-        for v in (0.0 if clearance is None else clearance, skin, gamma, gamma_smooth, eta_stick, tol, 1e-6, 0.5, 0.5)
+        for v in (0.0 if clearance is None else clearance, skin, gamma, gamma_smooth, eta_stick, tol, _GTOL, 0.5, 0.5)
     )
     return _constrained_jit(model, qs, qe, jnp.asarray(obs, dt), mask, opts, params)

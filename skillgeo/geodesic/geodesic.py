@@ -45,6 +45,7 @@ from skillgeo.geodesic.path import (
     frames,
     inv_laplacian,
     iterate,
+    path_frames,
     path_length,
     resample,
     safe_norm,
@@ -94,6 +95,8 @@ class GeodesicState(NamedTuple):
     converged: jax.Array  # []
     err: jax.Array  # [] lowest err_M accepted so far
     scale: jax.Array  # [] step-size factor of the safeguard
+    Q: jax.Array  # [n, D, d] tangent bases at the path's points
+    Qm: jax.Array  # [n-1, D, d] and at its midpoints (carried: 2 frame evaluations per iteration)
 
 
 def _walk_path(model: TangentModel, q0, q1, n_points: int, n_steps: int):
@@ -158,38 +161,39 @@ def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limi
     """
     Linv = inv_laplacian(opts.n_points, path0.dtype)
 
-    def trial(path, scale):
-        Q = frames(model, path)
-        p = stick_step(model, path, Q, Linv, scale * eta_stick)
+    def trial(s: GeodesicState):
+        p = stick_step(model, s.path, s.Q, Linv, s.scale * eta_stick, Qm=s.Qm)
         Q = frames(model, p)
         g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
         g = tangential(Q[1:-1], g)
-        return p.at[1:-1].add(-clip_moves(scale * eta_len * tangential(Q[1:-1], Linv @ g), p))
+        return p.at[1:-1].add(-clip_moves(s.scale * eta_len * tangential(Q[1:-1], Linv @ g), p))
 
     def step(s: GeodesicState) -> GeodesicState:
-        p = trial(s.path, s.scale)
+        p = trial(s)
         if limit is not None:
             p = limit(s.path, p)
-        e = err_manifold(model, p)
+        Q, Qm = path_frames(model, p)
+        e = err_manifold(model, p, Qm)
         L = path_length(p)
         inside = jnp.all(support_distance(model, p) <= model.support)
         ok = (e <= 2.0 * s.err + 1e-6 * L * L) & jnp.isfinite(e) & inside
         if feasible is not None:
             ok = ok & feasible(p)
-        p = jnp.where(ok, p, s.path)
-        scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
+        keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
-        conv = moved <= tol * jnp.maximum(L, 1e-30)
+        scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
         new_ref = jnp.minimum(e, s.err) if err_ref == "best" else e
-        return GeodesicState(p, s.it + 1, moved, conv, jnp.where(ok, new_ref, s.err), scale)
+        return GeodesicState(keep(p, s.path), s.it + 1, moved, moved <= tol * jnp.maximum(L, 1e-30),
+                             keep(new_ref, s.err), scale, keep(Q, s.Q), keep(Qm, s.Qm))
 
     def done(s):
         return s.converged | (s.it >= opts.max_iter) | (s.scale < 1e-6)
 
     dt = path0.dtype
+    Q0, Qm0 = path_frames(model, path0)
     s0 = GeodesicState(
         path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False),
-        err_manifold(model, path0), jnp.asarray(1.0, dt),
+        err_manifold(model, path0, Qm0), jnp.asarray(1.0, dt), Q0, Qm0,
     )
     return iterate(step, done, s0, opts.max_iter, opts.differentiable)
 
@@ -205,7 +209,7 @@ def _geodesic_one(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, 
         converged=s.converged & finite,
         iterations=s.it,
         status=status.astype(jnp.int32),
-        err_manifold=err_manifold(model, s.path),
+        err_manifold=err_manifold(model, s.path, s.Qm),
     )
 
 

@@ -13,6 +13,7 @@ from skillgeo.manifold.model import TangentModel, _tangent_basis
 
 __all__ = [
     "frames",
+    "path_frames",
     "tangential",
     "normal",
     "path_length",
@@ -35,6 +36,15 @@ def safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
 def frames(model: TangentModel, points: jax.Array) -> jax.Array:
     """Orthonormal tangent bases Q [n, D, d] at points [n, D]."""
     return jax.vmap(_tangent_basis, in_axes=(None, 0))(model, points)
+
+
+def path_frames(model: TangentModel, path: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Tangent bases at the points and at the midpoints of path [n, D] in one evaluation:
+    (Q [n, D, d], Qm [n-1, D, d]).  The loops carry both between iterations: the
+    midpoint frames serve err_M and the next stick step, the point frames its projection."""
+    n = path.shape[0]
+    Q = frames(model, jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])]))
+    return Q[:n], Q[n:]
 
 
 def tangential(Q: jax.Array, v: jax.Array) -> jax.Array:
@@ -84,26 +94,31 @@ def inv_laplacian(n: int, dtype) -> jax.Array:
     return lo * (m + 1 - hi) / (2.0 * (m + 1))
 
 
-def err_manifold(model: TangentModel, path: jax.Array) -> jax.Array:
+def err_manifold(model: TangentModel, path: jax.Array, Qm: jax.Array | None = None) -> jax.Array:
     """err_M(q) = sum_i ||(I - P(qbar_i)) (q_{i+1} - q_i)||^2 (paper section II-B).
 
     The part of each consecutive difference that the tangent space at its midpoint
     cannot explain (the eps-minimisation of the paper's err_M in closed form).
+    Qm [n-1, D, d]: the midpoint frames when already at hand.
     """
-    mid = 0.5 * (path[1:] + path[:-1])
-    return jnp.sum(normal(frames(model, mid), jnp.diff(path, axis=0)) ** 2)
+    if Qm is None:
+        Qm = frames(model, 0.5 * (path[1:] + path[:-1]))
+    return jnp.sum(normal(Qm, jnp.diff(path, axis=0)) ** 2)
 
 
-def stick_step(model: TangentModel, path: jax.Array, Q: jax.Array, Linv: jax.Array, eta) -> jax.Array:
+def stick_step(model: TangentModel, path: jax.Array, Q: jax.Array, Linv: jax.Array, eta,
+               Qm: jax.Array | None = None) -> jax.Array:
     """One preconditioned descent step on err_M along the normal space (interior points).
 
     q <- q - eta * N (2L)^{-1} N g, N = I - Q Q^T per point, with g the gradient of
     err_M for frozen midpoint frames (Gauss-Newton: g_i = 2 (N_{i-1/2} d_{i-1} - N_{i+1/2} d_i),
     d_i = q_{i+1} - q_i); differentiating the frames too makes the step unstable
     on strongly curved models.  Each point moves at most half the mean spacing.
+    Q [n, D, d]: frames at the points; Qm [n-1, D, d]: at the midpoints (computed when None).
     """
     d = jnp.diff(path, axis=0)
-    Qm = frames(model, 0.5 * (path[1:] + path[:-1]))
+    if Qm is None:
+        Qm = frames(model, 0.5 * (path[1:] + path[:-1]))
     r = normal(Qm, d)  # [n-1, D]
     g = 2.0 * (r[:-1] - r[1:])
     step = normal(Q[1:-1], Linv @ normal(Q[1:-1], g))
