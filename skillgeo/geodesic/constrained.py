@@ -50,8 +50,9 @@ cases: Algorithm 1 alone cleared 17/20 and ran to its iteration cap, with this
   Algorithm 1 iteration that re-enters the clearance is rejected and the step
   sizes halve (accepted iterations grow them back); below a factor 1e-3 the
   path is at rest against the obstacles and counts as converged, as does a clear
-  path whose length changed by <= 1e-5 (relative) in 10 iterations in a row
-  (near the obstacles the forces and the safeguard can cycle forever).
+  path whose length changed by <= 1e-4 (relative) in 3 iterations in a row
+  (near the obstacles the forces and the safeguard can cycle forever).  The tightening
+  stops at a coarse tolerance (moves <= 1e-3 of the length), as Algorithm 1 follows.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ from skillgeo.geodesic.geodesic import (
     _optimise,
     check_endpoints,
     concrete_or_traced,
+    in_dtype,
 )
 from skillgeo.geodesic.detour import detour_path, segment_clearances
 from skillgeo.geodesic.path import (
@@ -137,10 +139,11 @@ class ConstrainedOptions:
 _MIN_SCALE = 1e-3  # the safeguard gives up shrinking the steps below this factor
 # a clear path whose length changed by <= _STALL_TOL (relative) for _STALL_ITERS iterations
 # in a row is at rest: the forces and the safeguard can cycle with moves above tol forever
-_STALL_TOL = 1e-5
-_STALL_ITERS = 10
-_GTOL = 1e-6
-_TTOL = 1e-6
+_STALL_TOL = 1e-4
+_STALL_ITERS = 3
+# the detour's tightening stops at moves <= this * length: Algorithm 1 polishes the path next
+# (1e-3 against 1e-6: the same lengths and clearances on 2 x 256 bench cases, 21 -> ~8 iterations)
+_TIGHTEN_TOL = 1e-3
 
 
 class ConstrainedState(NamedTuple):
@@ -230,7 +233,7 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
         # rejected.  (lax.cond: a clear geodesic pays for none of it.)
         def tighten(detour):
             return _optimise(
-                model, detour, opts.geodesic, _TTOL, g_eta_s, g_eta_l,
+                model, detour, opts.geodesic, jnp.maximum(g_tol, _TIGHTEN_TOL), g_eta_s, g_eta_l,
                 limit=lambda old, new: keep_segments_clear(old, new, obstacles, mask, r_inf),
                 feasible=lambda p: clear_of(p) >= clear_r, err_ref="current",
             ).path
@@ -373,7 +376,7 @@ def constrained_geodesic(
         raise ValueError("obstacles: need at least one obstacle point (pad with mask=False for none)")
     if mask is None:
         mask = np.ones(obs.shape[:-1], dtype=bool)
-    mask = jnp.asarray(mask, bool)
+    mask = np.asarray(mask, bool) if isinstance(mask, np.ndarray) else jnp.asarray(mask, bool)
     if mask.shape != obs.shape[:-1]:
         raise ValueError(f"mask: expected shape {obs.shape[:-1]}, got {mask.shape}")
     if init not in ("graph", "walk"):
@@ -384,8 +387,10 @@ def constrained_geodesic(
     opts = ConstrainedOptions(geodesic=gopts, max_iter=int(max_iter), smoothing=bool(smoothing), stick=bool(stick), precondition=bool(precondition),
                               detour=bool(detour))
     dt = model.theta.dtype
-    params = tuple(
-        jnp.asarray(v, dt)
-        for v in (0.0 if clearance is None else clearance, skin, gamma, gamma_smooth, eta_stick, tol, _GTOL, 0.5, 0.5)
-    )
-    return _constrained_jit(model, qs, qe, jnp.asarray(obs, dt), mask, opts, params)
+    # one [9] array (a single transfer; the values are traced, so changing them does not recompile)
+    vals = (0.0 if clearance is None else clearance, skin, gamma, gamma_smooth, eta_stick, tol, 1e-6, 0.5, 0.5)
+    if all(isinstance(v, (int, float, np.number)) for v in vals):
+        params = np.asarray(vals, dt)
+    else:  # a traced setting (e.g. differentiating with respect to the clearance)
+        params = jnp.stack([jnp.asarray(v, dt) for v in vals])
+    return _constrained_jit(model, qs, qe, in_dtype(obs, dt), mask, opts, params)

@@ -229,8 +229,16 @@ def concrete_or_traced(x):
         return x
 
 
+def in_dtype(x, dtype):
+    """x in the model's dtype: a numpy array when concrete (the jitted call transfers it in its
+    fast path; a jnp conversion here costs a dispatch per argument), else a jnp array."""
+    if isinstance(x, np.ndarray):
+        return np.asarray(x, dtype)
+    return jnp.asarray(x, dtype)
+
+
 def check_endpoints(model: TangentModel, q_start, q_end, n_points: int):
-    """Boundary validation shared by the geodesic entry points; returns jnp arrays."""
+    """Boundary validation shared by the geodesic entry points; returns arrays in the model's dtype."""
     D = model.ambient_dim
     qs, qe = concrete_or_traced(q_start), concrete_or_traced(q_end)
     for name, q in (("q_start", qs), ("q_end", qe)):
@@ -243,7 +251,7 @@ def check_endpoints(model: TangentModel, q_start, q_end, n_points: int):
     if not isinstance(n_points, (int, np.integer)) or n_points < 3:
         raise ValueError(f"n_points: must be an integer >= 3, got {n_points}")
     dt = model.theta.dtype
-    return jnp.asarray(qs, dt), jnp.asarray(qe, dt)
+    return in_dtype(qs, dt), in_dtype(qe, dt)
 
 
 def geodesic(
