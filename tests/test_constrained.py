@@ -154,6 +154,19 @@ def test_detour_matches_scipy_dijkstra(cap_model, patch_case):
     assert np.all(node_ok[v])
     path, found = detour_path(*args, 64)
     assert bool(found) and path.shape == (64, 3)
+    # the early stop (no vertex nearer than the goal improves) still gives exact lengths and
+    # paths for goals near and far from the start
+    dist_all = dijkstra(G.tocsr(), indices=np.flatnonzero(node_ok))
+    rng = np.random.default_rng(0)
+    free = np.flatnonzero(node_ok)
+    for a, b in rng.choice(free, size=(12, 2)):
+        verts, length, found = detour_vertices(cap_model, jnp.asarray(X[a]), jnp.asarray(X[b]), *args[3:])
+        ref = dist_all[np.searchsorted(free, a), b]
+        assert bool(found) == np.isfinite(ref)
+        if np.isfinite(ref):
+            v = np.asarray(verts)
+            np.testing.assert_allclose(float(length), ref, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(np.sum(np.linalg.norm(np.diff(X[v], axis=0), axis=1)), ref, rtol=1e-9, atol=1e-12)
 
 
 def test_bad_input(cap_model, patch_case):

@@ -11,7 +11,8 @@ neighbourhood graph with the obstacles removed:
 * an edge is blocked when its segment passes within `radius` of an obstacle
   point (point-segment distances from matrix products, [m, E] memory),
 * shortest distances from the free sample nearest q_start by Bellman-Ford
-  relaxation over the edge list (``segment_min``), until nothing changes,
+  relaxation over the edge list (``segment_min``), until no vertex nearer than
+  the goal sample improves,
 * the path is walked back through the predecessors and resampled to n points.
 
 The polyline stays outside `radius` of every obstacle point along its sample
@@ -87,10 +88,12 @@ def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
     def relax(dist):
         return jnp.minimum(dist, jax.ops.segment_min(dist[src] + w, dst, num_segments=N))
 
+    # Stop once no distance below dist[t] improves: with positive weights nothing longer can
+    # shorten the path to t, and every vertex on it is then final (so are their predecessors).
     def body(c):
         dist, _, it = c
         new = relax(dist)
-        return new, jnp.any(new < dist), it + 1
+        return new, jnp.any((new < dist) & (new < new[t])), it + 1
 
     dist, _, _ = jax.lax.while_loop(lambda c: c[1] & (c[2] < N), body, (dist0, jnp.asarray(True), 0))
     found = jnp.isfinite(dist[t]) & node_ok[s] & node_ok[t]
