@@ -107,7 +107,7 @@ class ConstrainedResult:
     status [] (STATUS); min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
-    unconstrained geodesic; max_curvature [] max ||C_i||; err_manifold [];
+    unconstrained geodesic (to moves <= 1e-4 of its length; its length within ~1e-4 of the fully converged one); max_curvature [] max ||C_i||; err_manifold [];
     detour [] the start was the graph detour (the geodesic came within the force range)."""
 
     path: jax.Array
@@ -144,6 +144,9 @@ _STALL_ITERS = 3
 # the detour's tightening stops at moves <= this * length: Algorithm 1 polishes the path next
 # (1e-3 against 1e-6: the same lengths and clearances on 2 x 256 bench cases, 21 -> ~8 iterations)
 _TIGHTEN_TOL = 1e-3
+# the geodesic decides ell and whether a detour is needed at moves <= this * length (its length
+# is then within ~4e-5 of the converged one on the bench pair); a kept geodesic start is polished
+_COARSE_TOL = 1e-4
 
 
 class ConstrainedState(NamedTuple):
@@ -211,7 +214,9 @@ def _forces(path, obstacles, mask, ell, r_inf):
 
 def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOptions, params):
     clear_r, skin, gamma, gamma_c, eta_stick, tol, g_tol, g_eta_s, g_eta_l = params
-    geo = _geodesic_one(model, q_start, q_end, opts.geodesic, g_tol, g_eta_s, g_eta_l)
+    # The geodesic to a coarse tolerance first: it fixes ell and whether the obstacles are in
+    # range; only a start that is kept (no detour) is polished to g_tol below.
+    geo = _geodesic_one(model, q_start, q_end, opts.geodesic, jnp.maximum(g_tol, _COARSE_TOL), g_eta_s, g_eta_l)
     n = opts.geodesic.n_points
     ell = geo.length / (n - 1)
     clear_r = jnp.where(clear_r > 0, clear_r, 2.0 * ell)
@@ -225,8 +230,13 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
     end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
     infeasible = end_d < clear_r
 
+    def polished(path):
+        return _optimise(model, path, opts.geodesic, g_tol, g_eta_s, g_eta_l).path
+
     path0, used_detour = geo.path, jnp.asarray(False)
-    if opts.detour:
+    if not opts.detour:
+        path0 = polished(geo.path)
+    else:
         # The geodesic when it already keeps r_inf, else the graph detour around the patch,
         # tightened by the geodesic's stick/shorten iterations in which a point move that
         # brings a segment within r_inf is undone and an iteration leaving the clearance is
@@ -243,9 +253,10 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
                 jax.lax.stop_gradient(model), jax.lax.stop_gradient(q_start), jax.lax.stop_gradient(q_end),
                 jax.lax.stop_gradient(obstacles), mask, jax.lax.stop_gradient(r_inf), n,
             )
-            return jax.lax.cond(found, tighten, lambda _: geo.path, detour), found
+            return jax.lax.cond(found, tighten, lambda _: polished(geo.path), detour), found
 
-        path0, used_detour = jax.lax.cond((clear_of(geo.path) < r_inf) & ~infeasible, around, lambda: (geo.path, jnp.asarray(False)))
+        path0, used_detour = jax.lax.cond((clear_of(geo.path) < r_inf) & ~infeasible, around,
+                                          lambda: (polished(geo.path), jnp.asarray(False)))
 
     def trial(p, scale):
         Q = frames(model, p)
