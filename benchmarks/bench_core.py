@@ -107,14 +107,17 @@ def timeit(fn, reps=5):
     return float(np.median(ts))
 
 
-def measure(fn, reps=3, max_s=None):
-    """First call (compile + run) with its compile time from jax's events, then the median of
-    ``reps`` further calls (fewer, at least one, once they have taken ``max_s`` seconds in all):
-    dict(first_call_s, compile_s, n_compiles, cache_hits, cache_misses, run_s, reps)."""
+def measure(fn, reps=3, max_s=None, warmup=0):
+    """First call (compile + run) with its compile time from jax's events, ``warmup`` untimed
+    calls, then the median of ``reps`` further calls (fewer, at least one, once they have taken
+    ``max_s`` seconds in all): dict(first_call_s, compile_s, n_compiles, cache_hits, cache_misses,
+    run_s, reps)."""
     with CompileMeter() as cm:
         t = time.perf_counter()
         jax.block_until_ready(fn())
         first = time.perf_counter() - t
+    for _ in range(warmup):
+        jax.block_until_ready(fn())
     ts = []
     while len(ts) < max(reps, 1) and not (ts and max_s is not None and sum(ts) > max_s):
         t = time.perf_counter()

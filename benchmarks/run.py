@@ -294,9 +294,10 @@ def bench_geodesic(sg, core, plan, problem, model):
     out = {"setting": dict(BASE, n_points=20, n_obstacle_points=OBS.shape[1])}
     geo = lambda a, b, npt=20: (lambda: sg.geodesic(model, a, b, n_points=npt).path)  # noqa: E731
     con = lambda a, b, o, npt=20: (lambda: sg.constrained_geodesic(model, a, b, o, n_points=npt).path)  # noqa: E731
-    # single-path latencies are milliseconds and noisy on a shared VM: the median of 30 calls
-    out["geodesic_single"] = core.measure(geo(QA[1], QB[1]), reps=30, max_s=plan["max_call_s"])
-    out["constrained_single"] = core.measure(con(QA[1], QB[1], OBS[1]), reps=30, max_s=plan["max_call_s"])
+    # single-path latencies are milliseconds and noisy on a shared VM: the median of 30 calls after
+    # 10 untimed ones (the first calls after a compile run measurably slower)
+    out["geodesic_single"] = core.measure(geo(QA[1], QB[1]), reps=30, max_s=plan["max_call_s"], warmup=10)
+    out["constrained_single"] = core.measure(con(QA[1], QB[1], OBS[1]), reps=30, max_s=plan["max_call_s"], warmup=10)
     r = sg.geodesic(model, QA[1], QB[1], n_points=20)
     c = sg.constrained_geodesic(model, QA[1], QB[1], OBS[1], n_points=20)
     out["geodesic_single"].update(iterations=int(r.iterations), status=int(r.status))
