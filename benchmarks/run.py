@@ -62,7 +62,7 @@ PLANS = {
     "quick_gpu": {
         "fit": {"n": (100, 500, 2000), "D": (6, 12, 30), "dim": (2, 4, 8), "n_rbf": (10, 20, 80)},
         "points": (8, 64), "points_batch": None,  # every size is a compile (tens of s on a GPU)
-        "geodesic_max_batch": 16384, "constrained_max_batch": 4096, "dtype_batch": 4096,
+        "geodesic_max_batch": 65536, "constrained_max_batch": 4096, "dtype_batch": 4096,
         "isomap_n": (500,), "mjx_batches": (16, 256), "mjx_cpu_n": 8, "trf_reps": 2, "reps": 2, "max_call_s": 30.0,
     },
     "cpu": {
