@@ -28,6 +28,7 @@ from skillgeo.manifold import (
     tangent,
     tangent_basis,
 )
+from skillgeo.parallel import batch_mesh, shard_batch, sharded
 
 __version__ = "0.1.0"
 
@@ -52,4 +53,7 @@ __all__ = [
     "save",
     "tangent",
     "tangent_basis",
+    "batch_mesh",
+    "shard_batch",
+    "sharded",
 ]

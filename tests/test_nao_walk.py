@@ -168,6 +168,23 @@ _SHARD_SCRIPT = textwrap.dedent("""
     b = ro.outcome_dict(ro.rollout_sharded(mx, m, qpos0, tg, legs, goal, opts=opts))
     same = {k: bool(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")) for k in a}
     close = {k: bool(np.allclose(a[k], b[k], equal_nan=True, atol=1e-12)) for k in a}
+    # batch step generation, sharded the same way (skillgeo.sharded)
+    import skillgeo as sg
+    from skillgeo.robots.nao import data as nd, generate as gen, skills as sk
+    ds, _ = nd.generate(nd.NaoDataConfig(seed=3, n_traj_per_leg=8, points_per_phase=10, apex=(0.015, 0.04),
+                                         oversample=2.5, playback=False), progress=False)
+    models = {}
+    for i, kind in enumerate(("swing", "shift")):
+        models[f"{kind}_left"] = sk.learn_skill(sk.skill_samples(ds["left"], kind), 4, 12, key=jax.random.key(i),
+                                                restarts=2)[0]
+    skills = sk.SkillSet(models, {})
+    st = np.array([[-0.03, 0.10], [-0.05, 0.095], [-0.02, 0.1], [-0.04, 0.1], [-0.01, 0.1]])
+    go = st + np.array([0.06, 0.0])
+    o = gen.StepOptions(n_swing=10, n_shift=8, lift_iter=40)
+    g1 = gen.generate_steps(skills, 0, st, go, opts=o)
+    g2 = sg.sharded(lambda s, g: gen.generate_steps(skills, 0, s, g, opts=o), st, go)
+    close["steps_qpos"] = bool(np.allclose(np.asarray(g1.qpos), np.asarray(g2.qpos), atol=1e-9))
+    close["steps_status"] = bool(np.array_equal(np.asarray(g1.status), np.asarray(g2.status)))
     print("RESULT" + json.dumps({"same": same, "close": close, "stable": a["stable"].tolist()}))
 """)
 

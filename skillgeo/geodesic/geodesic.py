@@ -251,7 +251,9 @@ def check_endpoints(model: TangentModel, q_start, q_end, n_points: int):
     if not isinstance(n_points, (int, np.integer)) or n_points < 3:
         raise ValueError(f"n_points: must be an integer >= 3, got {n_points}")
     dt = model.theta.dtype
-    return in_dtype(qs, dt), in_dtype(qe, dt)
+    # jax arrays pass through as they are (a batch-sharded input stays sharded, see skillgeo.parallel)
+    keep = lambda raw, a: raw if isinstance(raw, jax.Array) else a  # noqa: E731
+    return in_dtype(keep(q_start, qs), dt), in_dtype(keep(q_end, qe), dt)
 
 
 def geodesic(

@@ -223,8 +223,10 @@ def generate_steps(skills: sk.SkillSet, swing_leg: int, start, goal, *, support_
         raise ValueError(f"support_xy: expected shape [2], got {sup.shape}")
     sw, sh, swt, sht, sws, shs = _Prepared.get(skills, int(swing_leg))
     dt = sw.theta.dtype
-    return _steps_jit(sw, sh, swt, sht, jnp.asarray(s, dt), jnp.asarray(g, dt), jnp.asarray(sup, dt),
-                      int(swing_leg), opts, sws, shs)
+    # [B, 2] jax arrays pass through as they are: a batch sharded by skillgeo.sharded stays sharded
+    keep = lambda raw, a: raw if isinstance(raw, jax.Array) and raw.ndim == 2 else a  # noqa: E731
+    return _steps_jit(sw, sh, swt, sht, jnp.asarray(keep(start, s), dt), jnp.asarray(keep(goal, g), dt),
+                      jnp.asarray(sup, dt), int(swing_leg), opts, sws, shs)
 
 
 def random_step_goals(n: int, swing_leg: int, rng: np.random.Generator, length=(0.0, 0.12),
