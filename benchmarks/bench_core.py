@@ -206,6 +206,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=None)
     ap.add_argument("--max-batch", type=int, default=4096)
+    ap.add_argument("--constrained-max-batch", type=int, default=None, help="default: --max-batch")
     ap.add_argument("--x64", action="store_true")
     ap.add_argument("--n-points", type=int, default=20)
     a = ap.parse_args(argv)
@@ -236,9 +237,11 @@ def main(argv=None):
     thr = {"geodesic": {}, "constrained": {}}
     for b in [k for k in BATCHES if k <= a.max_batch]:
         thr["geodesic"][b] = b / timeit(lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_).path, reps=3)
-        thr["constrained"][b] = b / timeit(
-            lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_).path, reps=3)
-        print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'][b]:.0f}/s", flush=True)
+        if b <= (a.constrained_max_batch or a.max_batch):
+            thr["constrained"][b] = b / timeit(
+                lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_).path, reps=3)
+        print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'].get(b, float('nan')):.0f}/s",
+              flush=True)
     res["throughput_paths_per_s"] = thr
 
     try:  # scipy TRF baseline: one trajectory as direct numerical optimisation of its waypoints
