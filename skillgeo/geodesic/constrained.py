@@ -404,5 +404,4 @@ def constrained_geodesic(
         params = np.asarray(vals, dt)
     else:  # a traced setting (e.g. differentiating with respect to the clearance)
         params = jnp.stack([jnp.asarray(v, dt) for v in vals])
-    obs = obstacles if isinstance(obstacles, jax.Array) else obs  # a sharded batch stays sharded
-    return _constrained_jit(model, qs, qe, in_dtype(obs, dt), mask, opts, params)
+    return _constrained_jit(model, qs, qe, in_dtype(obs, dt, raw=obstacles), mask, opts, params)

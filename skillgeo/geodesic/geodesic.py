@@ -229,9 +229,14 @@ def concrete_or_traced(x):
         return x
 
 
-def in_dtype(x, dtype):
+def in_dtype(x, dtype, raw=None):
     """x in the model's dtype: a numpy array when concrete (the jitted call transfers it in its
-    fast path; a jnp conversion here costs a dispatch per argument), else a jnp array."""
+    fast path; a jnp conversion here costs a dispatch per argument), else a jnp array.
+
+    raw: the caller's argument that x was validated from; a jax array of x's shape is used as it
+    is, so a batch-sharded input (`skillgeo.sharded`) stays sharded."""
+    if isinstance(raw, jax.Array) and raw.shape == np.shape(x):
+        x = raw
     if isinstance(x, np.ndarray):
         return np.asarray(x, dtype)
     return jnp.asarray(x, dtype)
@@ -251,9 +256,7 @@ def check_endpoints(model: TangentModel, q_start, q_end, n_points: int):
     if not isinstance(n_points, (int, np.integer)) or n_points < 3:
         raise ValueError(f"n_points: must be an integer >= 3, got {n_points}")
     dt = model.theta.dtype
-    # jax arrays pass through as they are (a batch-sharded input stays sharded, see skillgeo.parallel)
-    keep = lambda raw, a: raw if isinstance(raw, jax.Array) else a  # noqa: E731
-    return in_dtype(keep(q_start, qs), dt), in_dtype(keep(q_end, qe), dt)
+    return in_dtype(qs, dt, raw=q_start), in_dtype(qe, dt, raw=q_end)
 
 
 def geodesic(

@@ -46,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo.geodesic.constrained import curvature, s_mean_curv
-from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_one
+from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_one, in_dtype
 from skillgeo.geodesic.path import (
     clip_moves, frames, inv_laplacian, path_length, resample, safe_norm, stick_step, tangential,
 )
@@ -223,9 +223,7 @@ def generate_steps(skills: sk.SkillSet, swing_leg: int, start, goal, *, support_
         raise ValueError(f"support_xy: expected shape [2], got {sup.shape}")
     sw, sh, swt, sht, sws, shs = _Prepared.get(skills, int(swing_leg))
     dt = sw.theta.dtype
-    # [B, 2] jax arrays pass through as they are: a batch sharded by skillgeo.sharded stays sharded
-    keep = lambda raw, a: raw if isinstance(raw, jax.Array) and raw.ndim == 2 else a  # noqa: E731
-    return _steps_jit(sw, sh, swt, sht, jnp.asarray(keep(start, s), dt), jnp.asarray(keep(goal, g), dt),
+    return _steps_jit(sw, sh, swt, sht, in_dtype(s, dt, raw=start), in_dtype(g, dt, raw=goal),
                       jnp.asarray(sup, dt), int(swing_leg), opts, sws, shs)
 
 
