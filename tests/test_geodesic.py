@@ -4,6 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import roll_arclength, sample_cap
 
 import skillgeo as sg
@@ -129,3 +131,47 @@ def test_inv_laplacian_closed_form_equals_numpy_inverse(n):
     m = n - 2
     L = 2 * np.eye(m) - np.eye(m, k=1) - np.eye(m, k=-1)
     np.testing.assert_allclose(np.asarray(inv_laplacian(n, jnp.float64)), np.linalg.inv(2 * L), rtol=1e-12, atol=1e-14)
+
+
+def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
+    """The batched geodesic's staged loop (the slow tail handed on to ever smaller gathered
+    subsets) takes, for every path, exactly the iterations of that path's own loop."""
+    import importlib
+
+    G = importlib.import_module("skillgeo.geodesic.geodesic")
+    P, Q = (jnp.asarray(a) for a in cap_pairs)
+    opts = G.GeodesicOptions(n_points=32)
+    staged = G._geodesic_batch(cap_model, P, Q, opts, 1e-6, 0.5, 0.5, stages=(40, 8, 2))
+    for i in range(len(P)):
+        one = G._geodesic_one(cap_model, P[i], Q[i], opts, 1e-6, 0.5, 0.5)
+        assert int(staged.iterations[i]) == int(one.iterations)
+        assert int(staged.status[i]) == int(one.status)
+        np.testing.assert_allclose(np.asarray(staged.path[i]), np.asarray(one.path), rtol=0, atol=1e-10)
+    assert len(set(np.asarray(staged.iterations).tolist())) > 3  # a real spread of trip counts
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=64), st.data())
+def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
+    from skillgeo.geodesic.path import staged_while
+
+    B = len(targets)
+    sizes = [B]
+    while sizes[-1] > 1:
+        sizes.append(data.draw(st.integers(1, sizes[-1])))
+        if sizes[-1] == sizes[-2]:
+            break
+    state = {"t": jnp.asarray(targets), "n": jnp.zeros(B, jnp.int32), "x": jnp.ones((B, 3))}
+    out = staged_while(lambda s: {"t": s["t"], "n": s["n"] + 1, "x": 2.0 * s["x"]},
+                       lambda s: s["n"] >= s["t"], state, tuple(sizes))
+    np.testing.assert_array_equal(np.asarray(out["n"]), targets)
+    np.testing.assert_array_equal(np.asarray(out["x"]), np.ones((B, 3)) * 2.0 ** np.asarray(targets)[:, None])
+
+
+def test_staged_while_rejects_bad_sizes():
+    from skillgeo.geodesic.path import staged_while
+
+    with pytest.raises(ValueError, match="sizes"):
+        staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (4, 2))
+    with pytest.raises(ValueError, match="sizes"):
+        staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (8, 2, 4))

@@ -49,6 +49,7 @@ from skillgeo.geodesic.path import (
     path_length,
     resample,
     safe_norm,
+    staged_while,
     stick_step,
     tangential,
 )
@@ -144,8 +145,9 @@ def initial_path(model: TangentModel, q_start, q_end, opts: GeodesicOptions):
     return _walk_path(model, q_start, q_end, opts.n_points, n_steps)
 
 
-def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, feasible=None, err_ref="best"):
-    """The alternating stick/shorten loop with a safeguard on err_M.
+def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, feasible=None, err_ref="best"):
+    """The alternating stick/shorten loop with a safeguard on err_M, as (start, step, done):
+    `start(path0) -> GeodesicState`, `step(state) -> state`, `done(state) -> bool`, all for one path.
 
     `limit(old, new) -> new'` (optional) adjusts each trial path (e.g. undoes point moves);
     `feasible(path) -> bool` (optional) is one more acceptance test of an iteration.
@@ -159,7 +161,7 @@ def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limi
     the requested ones).  This keeps the path from cutting through the ambient
     space where the model is extrapolating (e.g. between swiss-roll layers).
     """
-    Linv = inv_laplacian(opts.n_points, path0.dtype)
+    Linv = inv_laplacian(opts.n_points, model.theta.dtype)
 
     def trial(s: GeodesicState):
         p = stick_step(model, s.path, s.Q, Linv, s.scale * eta_stick, Qm=s.Qm)
@@ -189,18 +191,24 @@ def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, limi
     def done(s):
         return s.converged | (s.it >= opts.max_iter) | (s.scale < 1e-6)
 
-    dt = path0.dtype
-    Q0, Qm0 = path_frames(model, path0)
-    s0 = GeodesicState(
-        path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False),
-        err_manifold(model, path0, Qm0), jnp.asarray(1.0, dt), Q0, Qm0,
-    )
-    return iterate(step, done, s0, opts.max_iter, opts.differentiable)
+    def start(path0):
+        dt = path0.dtype
+        Q0, Qm0 = path_frames(model, path0)
+        return GeodesicState(
+            path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False),
+            err_manifold(model, path0, Qm0), jnp.asarray(1.0, dt), Q0, Qm0,
+        )
+
+    return start, step, done
 
 
-def _geodesic_one(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, eta_len):
-    path0 = initial_path(model, q_start, q_end, opts)
-    s = _optimise(model, path0, opts, tol, eta_stick, eta_len)
+def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, **loop_kw):
+    """Run `_loop` on one path from path0 [n, D] (keywords: see `_loop`)."""
+    start, step, done = _loop(model, opts, tol, eta_stick, eta_len, **loop_kw)
+    return iterate(step, done, start(path0), opts.max_iter, opts.differentiable)
+
+
+def _result(model, s: GeodesicState) -> GeodesicResult:
     finite = jnp.all(jnp.isfinite(s.path))
     status = jnp.where(~finite, 2, jnp.where(s.converged, 0, 1))
     return GeodesicResult(
@@ -213,12 +221,28 @@ def _geodesic_one(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, 
     )
 
 
+def _geodesic_one(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, eta_len):
+    path0 = initial_path(model, q_start, q_end, opts)
+    return _result(model, _optimise(model, path0, opts, tol, eta_stick, eta_len))
+
+
+def _geodesic_batch(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick, eta_len, stages=None):
+    """[B, D] endpoints: the per-path loop under `staged_while` (the batch's slow tail runs on a
+    gathered few, not on all B), or vmapped whole when differentiable."""
+    if opts.differentiable:
+        fn = partial(_geodesic_one, opts=opts, tol=tol, eta_stick=eta_stick, eta_len=eta_len)
+        return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
+    path0 = jax.vmap(initial_path, in_axes=(None, 0, 0, None))(model, q_start, q_end, opts)
+    start, step, done = _loop(model, opts, tol, eta_stick, eta_len)
+    s = staged_while(step, done, jax.vmap(start)(path0), stages)
+    return jax.vmap(_result, in_axes=(None, 0))(model, s)
+
+
 @partial(jax.jit, static_argnames=("opts",))
 def _geodesic_jit(model, q_start, q_end, opts, tol, eta_stick, eta_len):
-    fn = partial(_geodesic_one, opts=opts, tol=tol, eta_stick=eta_stick, eta_len=eta_len)
     if q_start.ndim == 2:
-        return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
-    return fn(model, q_start, q_end)
+        return _geodesic_batch(model, q_start, q_end, opts, tol, eta_stick, eta_len)
+    return _geodesic_one(model, q_start, q_end, opts, tol, eta_stick, eta_len)
 
 
 def concrete_or_traced(x):

@@ -23,6 +23,8 @@ __all__ = [
     "err_manifold",
     "stick_step",
     "iterate",
+    "staged_while",
+    "stage_sizes",
 ]
 
 
@@ -159,3 +161,53 @@ def iterate(step, done, state, max_iter: int, differentiable: bool):
         return jax.lax.cond(done(s), lambda x: x, step, s), None
 
     return jax.lax.scan(body, state, None, length=max_iter)[0]
+
+
+STAGE_SHRINK = 8  # each stage of `staged_while` keeps at most 1/8 of the previous one's paths
+STAGE_MIN = 128  # ... and no stage is smaller than this
+
+
+def stage_sizes(batch: int, shrink: int = STAGE_SHRINK, smallest: int = STAGE_MIN) -> tuple[int, ...]:
+    """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest."""
+    sizes = [batch]
+    while sizes[-1] // shrink >= smallest:
+        sizes.append(sizes[-1] // shrink)
+    return tuple(sizes)
+
+
+def staged_while(step, done, state, sizes: tuple[int, ...] | None = None):
+    """A batched `lax.while_loop` that stops paying for the finished paths.
+
+    step, done: act on one instance (as for `iterate`); state: that state batched along a
+    leading axis [B, ...].  A vmapped while loop runs every instance until the batch's
+    *slowest* is done (the finished ones masked, not skipped), so a batch costs
+    max_b(iterations_b) trips of the whole batch.  Here stage k runs a while loop over a
+    gathered subset of sizes[k] instances (the unfinished ones first) until at most
+    sizes[k+1] of them are unfinished, then hands those on; the last stage runs until all are
+    done.  Cost ~ sum_k sizes[k] * (trips of stage k): for thousands of paths with a tail
+    of slow ones, about the mean trip count instead of the maximum.
+
+    Every instance takes exactly the steps it takes in `iterate` (a finished instance is
+    never stepped again), so the results are those of the plain vmapped loop.  sizes:
+    static stage capacities, sizes[0] == B (default `stage_sizes(B)`).
+    """
+    batch = jax.tree_util.tree_leaves(state)[0].shape[0]
+    sizes = stage_sizes(batch) if sizes is None else tuple(sizes)
+    if sizes[0] != batch or any(b > a for a, b in zip(sizes, sizes[1:])):
+        raise ValueError(f"sizes: expected non-increasing stage sizes starting at the batch {batch}, got {sizes}")
+    vstep, vdone = jax.vmap(step), jax.vmap(done)
+
+    def masked_step(sub):
+        new, fin = vstep(sub), vdone(sub)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(fin.reshape(fin.shape + (1,) * (a.ndim - 1)), b, a), new, sub)
+
+    idx = jnp.arange(batch)
+    for k, cap in enumerate(sizes):
+        hand_on = sizes[k + 1] if k + 1 < len(sizes) else 0
+        sub = jax.tree_util.tree_map(lambda x: x[idx], state) if k else state
+        sub = jax.lax.while_loop(lambda s: jnp.sum(~vdone(s)) > hand_on, masked_step, sub)
+        state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), state, sub) if k else sub
+        if hand_on:
+            # the unfinished first (a stable sort of the done flags), then fill up with finished ones
+            idx = idx[jnp.argsort(vdone(sub), stable=True)[:hand_on]]
+    return state
