@@ -207,3 +207,37 @@ def test_reach_task_goal_and_project(cap_model):
         sg.reach(cap_model, q0, _cap_xy, np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="q"):
         sg.project(cap_model, q[:2])
+
+
+def test_staged_batch_equals_per_path(cap_model, patch_case):
+    """The batched pipeline (every loop under `staged_while`, each start loop stepping only its
+    paths) gives every path the iterations of its own single-path run: detoured, clear,
+    force-bent and infeasible cases mixed in one batch."""
+    from skillgeo.geodesic.constrained import ConstrainedOptions, _constrained_batch, _constrained_one
+    from skillgeo.geodesic.geodesic import GeodesicOptions
+
+    qs, qe, obs = patch_case
+    rng = np.random.default_rng(5)
+    A, Bq = sample_cap(rng, 10, 60.0), sample_cap(rng, 10, 60.0)
+    QS = np.concatenate([[qs, qs, qs], A])
+    QE = np.concatenate([[qe, qe, qe], Bq])
+    m = len(obs)
+    O = np.tile(obs, (len(QS), 1, 1))
+    M = np.ones((len(QS), m), bool)
+    M[1, 40:] = False  # a smaller patch
+    O[2] += 0.3 * np.array([0.0, 1.0, 0.0])  # off the path: within force range or clear
+    O[3, :] = QS[3]  # infeasible: the start inside the clearance
+    opts = ConstrainedOptions(geodesic=GeodesicOptions(n_points=24), max_iter=300)
+    params = np.asarray([0.0, 0.1, 0.5, 0.2, 0.5, 1e-6, 1e-6, 0.5, 0.5])
+    B = len(QS)
+    batch = _constrained_batch(cap_model, jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M), opts,
+                               jnp.asarray(params), stages=(B, 5, 2))
+    assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
+    assert int(batch.status[3]) == 3
+    for i in range(B):
+        one = _constrained_one(cap_model, jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]),
+                               opts, jnp.asarray(params))
+        for f in ("iterations", "status", "detour", "constraint_ok"):
+            assert bool(getattr(batch, f)[i] == getattr(one, f)), (i, f)
+        np.testing.assert_allclose(np.asarray(batch.path[i]), np.asarray(one.path), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(float(batch.geodesic_length[i]), float(one.geodesic_length), rtol=1e-12)

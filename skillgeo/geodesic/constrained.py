@@ -68,8 +68,10 @@ import numpy as np
 from skillgeo._checks import as_finite_array
 from skillgeo.geodesic.geodesic import (
     GeodesicOptions,
+    _geodesic_batch,
     _geodesic_one,
     _optimise,
+    _optimise_batch,
     check_endpoints,
     concrete_or_traced,
     in_dtype,
@@ -83,6 +85,7 @@ from skillgeo.geodesic.path import (
     path_frames,
     path_length,
     safe_norm,
+    staged_while,
     stick_step,
     tangential,
 )
@@ -212,60 +215,64 @@ def _forces(path, obstacles, mask, ell, r_inf):
     return f, n_obs > 0
 
 
-def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOptions, params):
-    clear_r, skin, gamma, gamma_c, eta_stick, tol, g_tol, g_eta_s, g_eta_l = params
-    # The geodesic to a coarse tolerance first: it fixes ell and whether the obstacles are in
-    # range; only a start that is kept (no detour) is polished to g_tol below.
-    geo = _geodesic_one(model, q_start, q_end, opts.geodesic, jnp.maximum(g_tol, _COARSE_TOL), g_eta_s, g_eta_l)
-    n = opts.geodesic.n_points
-    ell = geo.length / (n - 1)
+class _Setup(NamedTuple):
+    """Per-path constants of the loops, fixed by the coarse geodesic (batched along with the paths)."""
+
+    obstacles: jax.Array  # [m, D]
+    mask: jax.Array  # [m]
+    ell: jax.Array  # [] rest length: the geodesic's point spacing
+    clear_r: jax.Array  # [] required clearance
+    r_inf: jax.Array  # [] force range (1 + skin) clear_r
+    infeasible: jax.Array  # [] an endpoint lies inside the clearance
+
+
+def _setup(geo_length, q_start, q_end, obstacles, mask, n: int, params) -> _Setup:
+    clear_r, skin = params[0], params[1]
+    ell = geo_length / (n - 1)
     clear_r = jnp.where(clear_r > 0, clear_r, 2.0 * ell)
-    r_inf = (1.0 + skin) * clear_r
-    Linv = inv_laplacian(n, geo.path.dtype)
-
-    def clear_of(p):
-        return clearance(p, obstacles, mask)
-
     # an endpoint inside the clearance makes the problem infeasible: no iterations (status 3)
     end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
-    infeasible = end_d < clear_r
+    return _Setup(obstacles, mask, ell, clear_r, (1.0 + skin) * clear_r, end_d < clear_r)
 
-    def polished(path):
-        return _optimise(model, path, opts.geodesic, g_tol, g_eta_s, g_eta_l).path
 
-    path0, used_detour = geo.path, jnp.asarray(False)
-    if not opts.detour:
-        path0 = polished(geo.path)
-    else:
-        # The geodesic when it already keeps r_inf, else the graph detour around the patch,
-        # tightened by the geodesic's stick/shorten iterations in which a point move that
-        # brings a segment within r_inf is undone and an iteration leaving the clearance is
-        # rejected.  (lax.cond: a clear geodesic pays for none of it.)
-        def tighten(detour):
-            return _optimise(
-                model, detour, opts.geodesic, jnp.maximum(g_tol, _TIGHTEN_TOL), g_eta_s, g_eta_l,
-                limit=lambda old, new: keep_segments_clear(old, new, obstacles, mask, r_inf),
-                feasible=lambda p: clear_of(p) >= clear_r, err_ref="current",
-            ).path
+def _clear_of(p, c: _Setup):
+    return clearance(p, c.obstacles, c.mask)
 
-        def around():
-            detour, found = detour_path(
-                jax.lax.stop_gradient(model), jax.lax.stop_gradient(q_start), jax.lax.stop_gradient(q_end),
-                jax.lax.stop_gradient(obstacles), mask, jax.lax.stop_gradient(r_inf), n,
-            )
-            return jax.lax.cond(found, tighten, lambda _: polished(geo.path), detour), found
 
-        path0, used_detour = jax.lax.cond((clear_of(geo.path) < r_inf) & ~infeasible, around,
-                                          lambda: (polished(geo.path), jnp.asarray(False)))
+def _start_settings(opts: ConstrainedOptions, params):
+    """`_optimise` settings of the start's two loops: (polish, tighten).
 
-    def trial(p, scale):
+    polish: the geodesic to the requested g_tol (a kept geodesic start).  tighten: the
+    detour, by the geodesic's iterations in which a point move that brings a segment within
+    r_inf is undone and an iteration leaving the clearance is rejected, to _TIGHTEN_TOL."""
+    g_tol, g_eta_s, g_eta_l = params[6], params[7], params[8]
+    polish = dict(opts=opts.geodesic, tol=g_tol, eta_stick=g_eta_s, eta_len=g_eta_l)
+    tighten = dict(
+        opts=opts.geodesic, tol=jnp.maximum(g_tol, _TIGHTEN_TOL), eta_stick=g_eta_s, eta_len=g_eta_l,
+        limit=lambda old, new, c: keep_segments_clear(old, new, c.obstacles, c.mask, c.r_inf),
+        feasible=lambda p, c: _clear_of(p, c) >= c.clear_r, err_ref="current",
+    )
+    return polish, tighten
+
+
+def _detour(model, q_start, q_end, c: _Setup, n: int):
+    sg = jax.lax.stop_gradient
+    return detour_path(sg(model), sg(q_start), sg(q_end), sg(c.obstacles), c.mask, sg(c.r_inf), n)
+
+
+def _algorithm1(model, opts: ConstrainedOptions, params):
+    """Algorithm 1's loop as (start(path0, used_detour, c), step(s, c), done(s, c)) for one path."""
+    _, _, gamma, gamma_c, eta_stick, tol = (params[i] for i in range(6))
+    Linv = inv_laplacian(opts.geodesic.n_points, model.theta.dtype)
+
+    def trial(p, scale, c: _Setup):
         Q = frames(model, p)
-        f, affected = _forces(p, obstacles, mask, ell, r_inf)
+        f, affected = _forces(p, c.obstacles, c.mask, c.ell, c.r_inf)
         move = jnp.where(affected[:, None], tangential(Q[1:-1], f), 0.0)
         p = p.at[1:-1].add(scale * gamma * move)
         if opts.smoothing:
             Q = frames(model, p)
-            g = tangential(Q[1:-1], (curvature(p, ell) - s_mean_curv(p, ell)) * ell * ell)
+            g = tangential(Q[1:-1], (curvature(p, c.ell) - s_mean_curv(p, c.ell)) * c.ell * c.ell)
             if opts.precondition:
                 g = tangential(Q[1:-1], 2.0 * (Linv @ g))
             p = p.at[1:-1].add(scale * gamma_c * g)
@@ -274,36 +281,41 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
             p = stick_step(model, p, Qp, Linv, scale * eta_stick, Qm=Qm)
         return p
 
-    def step(s: ConstrainedState) -> ConstrainedState:
-        p = trial(s.path, s.scale)
-        cl = clear_of(p)
+    def step(s: ConstrainedState, c: _Setup) -> ConstrainedState:
+        p = trial(s.path, s.scale, c)
+        cl = _clear_of(p, c)
         # Feasibility safeguard: once clear, an iteration that re-enters the clearance is
         # rejected and the step sizes halve (accepted iterations grow them back to 1).
-        ok = jnp.all(jnp.isfinite(p)) & ~(s.clear & (cl < clear_r))
+        ok = jnp.all(jnp.isfinite(p)) & ~(s.clear & (cl < c.clear_r))
         p = jnp.where(ok, p, s.path)
         cl = jnp.where(ok, cl, s.min_clear)
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
-        clear = cl >= clear_r
+        clear = cl >= c.clear_r
         L = path_length(p)
         stall = jnp.where(jnp.abs(L - s.length) <= _STALL_TOL * L, s.stall + 1, 0)
-        conv = clear & ((moved <= tol * ell) | (scale < _MIN_SCALE) | (stall >= _STALL_ITERS))
+        conv = clear & ((moved <= tol * c.ell) | (scale < _MIN_SCALE) | (stall >= _STALL_ITERS))
         return ConstrainedState(p, s.it + 1, moved, cl, clear, scale, L, stall, conv)
 
-    def done(s):
-        return s.converged | (s.it >= opts.max_iter) | (s.scale < _MIN_SCALE) | infeasible
+    def done(s, c: _Setup):
+        return s.converged | (s.it >= opts.max_iter) | (s.scale < _MIN_SCALE) | c.infeasible
 
-    dt = geo.path.dtype
-    cl0 = clear_of(path0)
-    # a geodesic that already keeps r_inf from every obstacle feels no force: it is the answer
-    s0 = ConstrainedState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), cl0, cl0 >= clear_r,
-                          jnp.asarray(1.0, dt), path_length(path0), jnp.asarray(0), ~used_detour & (cl0 >= r_inf))
-    s = iterate(step, done, s0, opts.max_iter, opts.geodesic.differentiable)
+    def start(path0, used_detour, c: _Setup):
+        dt = path0.dtype
+        cl0 = _clear_of(path0, c)
+        # a geodesic that already keeps r_inf from every obstacle feels no force: it is the answer
+        return ConstrainedState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), cl0, cl0 >= c.clear_r,
+                                jnp.asarray(1.0, dt), path_length(path0), jnp.asarray(0),
+                                ~used_detour & (cl0 >= c.r_inf))
 
-    cl = clear_of(s.path)
-    ok = cl >= clear_r * (1.0 - 1e-9)
+    return start, step, done
+
+
+def _finish(model, s: ConstrainedState, c: _Setup, geo_length, used_detour) -> ConstrainedResult:
+    cl = _clear_of(s.path, c)
+    ok = cl >= c.clear_r * (1.0 - 1e-9)
     finite = jnp.all(jnp.isfinite(s.path))
-    status = jnp.where(~finite, 2, jnp.where(infeasible, 3, jnp.where(s.converged, 0, 1)))
+    status = jnp.where(~finite, 2, jnp.where(c.infeasible, 3, jnp.where(s.converged, 0, 1)))
     return ConstrainedResult(
         path=s.path,
         length=path_length(s.path),
@@ -312,20 +324,81 @@ def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOp
         status=status.astype(jnp.int32),
         min_clearance=cl,
         constraint_ok=ok & finite,
-        clearance_radius=clear_r,
-        geodesic_length=geo.length,
-        max_curvature=jnp.max(safe_norm(curvature(s.path, ell))),
+        clearance_radius=c.clear_r,
+        geodesic_length=geo_length,
+        max_curvature=jnp.max(safe_norm(curvature(s.path, c.ell))),
         err_manifold=err_manifold(model, s.path),
         detour=used_detour,
     )
 
 
+def _coarse_tol(params):
+    # The geodesic to a coarse tolerance first: it fixes ell and whether the obstacles are in
+    # range; only a start that is kept (no detour) is polished to g_tol.
+    return jnp.maximum(params[6], _COARSE_TOL)
+
+
+def _constrained_one(model, q_start, q_end, obstacles, mask, opts: ConstrainedOptions, params):
+    g_eta_s, g_eta_l = params[7], params[8]
+    n = opts.geodesic.n_points
+    geo = _geodesic_one(model, q_start, q_end, opts.geodesic, _coarse_tol(params), g_eta_s, g_eta_l)
+    c = _setup(geo.length, q_start, q_end, obstacles, mask, n, params)
+    polish, tighten = _start_settings(opts, params)
+
+    def polished(path):
+        return _optimise(model, path, **polish, consts=c).path
+
+    path0, used_detour = geo.path, jnp.asarray(False)
+    if not opts.detour:
+        path0 = polished(geo.path)
+    else:
+        # the geodesic when it already keeps r_inf, else the graph detour around the patch,
+        # tightened (lax.cond: a clear geodesic pays for none of it)
+        def around():
+            detour, found = _detour(model, q_start, q_end, c, n)
+            tightened = lambda p: _optimise(model, p, **tighten, consts=c).path  # noqa: E731
+            return jax.lax.cond(found, tightened, lambda _: polished(geo.path), detour), found
+
+        path0, used_detour = jax.lax.cond((_clear_of(geo.path, c) < c.r_inf) & ~c.infeasible, around,
+                                          lambda: (polished(geo.path), jnp.asarray(False)))
+
+    start, step, done = _algorithm1(model, opts, params)
+    s = iterate(lambda s: step(s, c), lambda s: done(s, c), start(path0, used_detour, c), opts.max_iter,
+                opts.geodesic.differentiable)
+    return _finish(model, s, c, geo.length, used_detour)
+
+
+def _constrained_batch(model, q_start, q_end, obstacles, mask, opts: ConstrainedOptions, params, stages=None):
+    """[B, ...] inputs: the same iterations as `_constrained_one` per path, with every loop under
+    `staged_while` (a batch pays about the mean trip count of each phase, not its slowest path's)
+    and each start loop stepping only the paths that use it.  Differentiable: plain vmap."""
+    if opts.geodesic.differentiable:
+        fn = partial(_constrained_one, opts=opts, params=params)
+        return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
+    g_eta_s, g_eta_l = params[7], params[8]
+    n = opts.geodesic.n_points
+    geo = _geodesic_batch(model, q_start, q_end, opts.geodesic, _coarse_tol(params), g_eta_s, g_eta_l, stages)
+    c = jax.vmap(_setup, in_axes=(0, 0, 0, 0, 0, None, None))(geo.length, q_start, q_end, obstacles, mask, n, params)
+    polish, tighten = _start_settings(opts, params)
+    use_detour = jnp.zeros(q_start.shape[:1], bool)
+    if opts.detour:
+        need = (jax.vmap(_clear_of)(geo.path, c) < c.r_inf) & ~c.infeasible
+        detour, found = jax.vmap(_detour, in_axes=(None, 0, 0, 0, None))(model, q_start, q_end, c, n)
+        use_detour = need & found
+        tight = _optimise_batch(model, detour, **tighten, consts=c, active=use_detour, sizes=stages).path
+    polished = _optimise_batch(model, geo.path, **polish, consts=c, active=~use_detour, sizes=stages).path
+    path0 = jnp.where(use_detour[:, None, None], tight, polished) if opts.detour else polished
+    start, step, done = _algorithm1(model, opts, params)
+    s0 = jax.vmap(start)(path0, use_detour, c)
+    s = staged_while(step, done, s0, stages, consts=c)
+    return jax.vmap(_finish, in_axes=(None, 0, 0, 0, 0))(model, s, c, geo.length, use_detour)
+
+
 @partial(jax.jit, static_argnames=("opts",))
 def _constrained_jit(model, q_start, q_end, obstacles, mask, opts, params):
-    fn = partial(_constrained_one, opts=opts, params=params)
     if q_start.ndim == 2:
-        return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
-    return fn(model, q_start, q_end, obstacles, mask)
+        return _constrained_batch(model, q_start, q_end, obstacles, mask, opts, params)
+    return _constrained_one(model, q_start, q_end, obstacles, mask, opts, params)
 
 
 def constrained_geodesic(

@@ -149,8 +149,9 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
     """The alternating stick/shorten loop with a safeguard on err_M, as (start, step, done):
     `start(path0) -> GeodesicState`, `step(state) -> state`, `done(state) -> bool`, all for one path.
 
-    `limit(old, new) -> new'` (optional) adjusts each trial path (e.g. undoes point moves);
-    `feasible(path) -> bool` (optional) is one more acceptance test of an iteration.
+    `limit(old, new, c) -> new'` (optional) adjusts each trial path (e.g. undoes point moves);
+    `feasible(path, c) -> bool` (optional) is one more acceptance test of an iteration; c is
+    the loop's per-instance constants: `step(state, c)`, `done(state, c)` (None for none).
     `err_ref="current"` compares err_M with the last accepted value instead of the
     lowest (against obstacles err_M may rise a little as the path wraps them).
     These serve the tightening phase of `constrained_geodesic`.
@@ -170,17 +171,17 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
         g = tangential(Q[1:-1], g)
         return p.at[1:-1].add(-clip_moves(s.scale * eta_len * tangential(Q[1:-1], Linv @ g), p))
 
-    def step(s: GeodesicState) -> GeodesicState:
+    def step(s: GeodesicState, c=None) -> GeodesicState:
         p = trial(s)
         if limit is not None:
-            p = limit(s.path, p)
+            p = limit(s.path, p, c)
         Q, Qm = path_frames(model, p)
         e = err_manifold(model, p, Qm)
         L = path_length(p)
         inside = jnp.all(support_distance(model, p) <= model.support)
         ok = (e <= 2.0 * s.err + 1e-6 * L * L) & jnp.isfinite(e) & inside
         if feasible is not None:
-            ok = ok & feasible(p)
+            ok = ok & feasible(p, c)
         keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
@@ -188,7 +189,7 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
         return GeodesicState(keep(p, s.path), s.it + 1, moved, moved <= tol * jnp.maximum(L, 1e-30),
                              keep(new_ref, s.err), scale, keep(Q, s.Q), keep(Qm, s.Qm))
 
-    def done(s):
+    def done(s, c=None):
         return s.converged | (s.it >= opts.max_iter) | (s.scale < 1e-6)
 
     def start(path0):
@@ -202,10 +203,19 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
     return start, step, done
 
 
-def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, **loop_kw):
-    """Run `_loop` on one path from path0 [n, D] (keywords: see `_loop`)."""
+def _optimise(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, consts=None, **loop_kw):
+    """Run `_loop` on one path from path0 [n, D] (consts and keywords: see `_loop`)."""
     start, step, done = _loop(model, opts, tol, eta_stick, eta_len, **loop_kw)
-    return iterate(step, done, start(path0), opts.max_iter, opts.differentiable)
+    return iterate(lambda s: step(s, consts), lambda s: done(s, consts), start(path0), opts.max_iter,
+                   opts.differentiable)
+
+
+def _optimise_batch(model, path0, opts: GeodesicOptions, tol, eta_stick, eta_len, consts=None, active=None,
+                    sizes=None, **loop_kw):
+    """`_optimise` over a batch path0 [B, n, D] under `staged_while` (consts batched too;
+    active [B]: the paths to optimise, the others come back as they start)."""
+    start, step, done = _loop(model, opts, tol, eta_stick, eta_len, **loop_kw)
+    return staged_while(step, done, jax.vmap(start)(path0), sizes, consts=consts, active=active)
 
 
 def _result(model, s: GeodesicState) -> GeodesicResult:
@@ -233,8 +243,7 @@ def _geodesic_batch(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick
         fn = partial(_geodesic_one, opts=opts, tol=tol, eta_stick=eta_stick, eta_len=eta_len)
         return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
     path0 = jax.vmap(initial_path, in_axes=(None, 0, 0, None))(model, q_start, q_end, opts)
-    start, step, done = _loop(model, opts, tol, eta_stick, eta_len)
-    s = staged_while(step, done, jax.vmap(start)(path0), stages)
+    s = _optimise_batch(model, path0, opts, tol, eta_stick, eta_len, sizes=stages)
     return jax.vmap(_result, in_axes=(None, 0))(model, s)
 
 

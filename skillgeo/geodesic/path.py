@@ -163,29 +163,38 @@ def iterate(step, done, state, max_iter: int, differentiable: bool):
     return jax.lax.scan(body, state, None, length=max_iter)[0]
 
 
-STAGE_SHRINK = 8  # each stage of `staged_while` keeps at most 1/8 of the previous one's paths
-STAGE_MIN = 128  # ... and no stage is smaller than this
+# each stage of `staged_while` keeps at most 1/shrink of the previous one's instances, and no
+# stage is smaller than `smallest`: on a GPU a loop trip over fewer than ~100 paths costs the
+# same launch latency as over 100, on a CPU the cost is per instance
+STAGES = {"gpu": (8, 128), "cpu": (4, 4)}
 
 
-def stage_sizes(batch: int, shrink: int = STAGE_SHRINK, smallest: int = STAGE_MIN) -> tuple[int, ...]:
-    """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest."""
+def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = None) -> tuple[int, ...]:
+    """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest
+    (defaults per backend: `STAGES`)."""
+    d_shrink, d_small = STAGES["cpu" if jax.default_backend() == "cpu" else "gpu"]
+    shrink, smallest = shrink or d_shrink, smallest or d_small
     sizes = [batch]
     while sizes[-1] // shrink >= smallest:
         sizes.append(sizes[-1] // shrink)
     return tuple(sizes)
 
 
-def staged_while(step, done, state, sizes: tuple[int, ...] | None = None):
-    """A batched `lax.while_loop` that stops paying for the finished paths.
+def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None):
+    """A batched `lax.while_loop` that stops paying for the finished instances.
 
-    step, done: act on one instance (as for `iterate`); state: that state batched along a
-    leading axis [B, ...].  A vmapped while loop runs every instance until the batch's
-    *slowest* is done (the finished ones masked, not skipped), so a batch costs
-    max_b(iterations_b) trips of the whole batch.  Here stage k runs a while loop over a
-    gathered subset of sizes[k] instances (the unfinished ones first) until at most
-    sizes[k+1] of them are unfinished, then hands those on; the last stage runs until all are
-    done.  Cost ~ sum_k sizes[k] * (trips of stage k): for thousands of paths with a tail
-    of slow ones, about the mean trip count instead of the maximum.
+    step, done: act on one instance (as for `iterate`), as step(s) / done(s), or as
+    step(s, c) / done(s, c) when per-instance constants `consts` are given; state (and
+    consts): batched along a leading axis [B, ...].  active: optional [B] bool, False for
+    instances that are not to be stepped at all (they come back unchanged).
+
+    A vmapped while loop runs every instance until the batch's *slowest* is done (the
+    finished ones masked, not skipped), so a batch costs max_b(iterations_b) trips of the
+    whole batch.  Here stage k runs a while loop over a gathered subset of sizes[k]
+    instances (the unfinished ones first) until at most sizes[k+1] of them are
+    unfinished, then hands those on; the last stage runs until all are done.  Cost
+    ~ sum_k sizes[k] * (trips of stage k): for thousands of paths with a tail of slow
+    ones, about the mean trip count instead of the maximum.
 
     Every instance takes exactly the steps it takes in `iterate` (a finished instance is
     never stepped again), so the results are those of the plain vmapped loop.  sizes:
@@ -195,19 +204,24 @@ def staged_while(step, done, state, sizes: tuple[int, ...] | None = None):
     sizes = stage_sizes(batch) if sizes is None else tuple(sizes)
     if sizes[0] != batch or any(b > a for a, b in zip(sizes, sizes[1:])):
         raise ValueError(f"sizes: expected non-increasing stage sizes starting at the batch {batch}, got {sizes}")
-    vstep, vdone = jax.vmap(step), jax.vmap(done)
+    if active is None:
+        active = jnp.ones((batch,), bool)
+    one_step = (lambda sc: (step(sc[0], sc[1][0]), sc[1])) if consts is not None else (lambda sc: (step(sc[0]), sc[1]))
+    one_done = (lambda sc: done(sc[0], sc[1][0]) | ~sc[1][1]) if consts is not None else (lambda sc: done(sc[0]) | ~sc[1][1])
+    vstep, vdone = jax.vmap(one_step), jax.vmap(one_done)
 
     def masked_step(sub):
         new, fin = vstep(sub), vdone(sub)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(fin.reshape(fin.shape + (1,) * (a.ndim - 1)), b, a), new, sub)
 
+    full = (state, (consts, active))
     idx = jnp.arange(batch)
     for k, cap in enumerate(sizes):
         hand_on = sizes[k + 1] if k + 1 < len(sizes) else 0
-        sub = jax.tree_util.tree_map(lambda x: x[idx], state) if k else state
+        sub = jax.tree_util.tree_map(lambda x: x[idx], full) if k else full
         sub = jax.lax.while_loop(lambda s: jnp.sum(~vdone(s)) > hand_on, masked_step, sub)
-        state = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), state, sub) if k else sub
+        full = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), full, sub) if k else sub
         if hand_on:
             # the unfinished first (a stable sort of the done flags), then fill up with finished ones
             idx = idx[jnp.argsort(vdone(sub), stable=True)[:hand_on]]
-    return state
+    return full[0]
