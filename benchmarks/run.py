@@ -671,6 +671,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--cache-dir", default=str(ROOT / ".jax_cache"), help="persistent compilation cache ('' off)")
     ap.add_argument("--note", default="", help="free text stored in the JSON (e.g. machine shared, timings noisy)")
     ap.add_argument("--name", default="", help="output stem (default suite_<kind>[_quick])")
+    ap.add_argument("--plan", action="append", default=[], metavar="KEY=VALUE",
+                    help="override one plan entry (a JSON value), e.g. --plan constrained_max_batch=1024; "
+                         "the plan used is stored in the JSON")
     ap.add_argument("--merge", action="store_true",
                     help="keep the sections of an existing output file that this run does not redo")
     a = ap.parse_args(argv)
@@ -689,7 +692,13 @@ def main(argv=None) -> dict:
     from benchmarks import bench_core as core
 
     kind = "cpu" if a.machine == "cpu" else f"gpu_{gpu_slug(jax.devices()[0].device_kind)}"
-    plan = PLANS[("quick" if a.machine == "cpu" else "quick_gpu") if a.quick else a.machine]
+    plan = dict(PLANS[("quick" if a.machine == "cpu" else "quick_gpu") if a.quick else a.machine])
+    for kv in a.plan:
+        key, _, val = kv.partition("=")
+        if key not in plan:
+            raise SystemExit(f"--plan {kv}: unknown key {key!r}; choose from {sorted(plan)}")
+        v = json.loads(val)
+        plan[key] = tuple(v) if isinstance(v, list) else v
     want = [s.strip() for s in a.only.split(",") if s.strip()] or list(SECTIONS)
     want = [s for s in want if s not in {x.strip() for x in a.skip.split(",")}]
     if a.quick and not a.only:
