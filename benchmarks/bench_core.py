@@ -219,6 +219,7 @@ def main(argv=None):
     device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
     X, QA, QB, OBS = core_problem(max_batch=a.max_batch)
     res = {"device": device, "jax": jax.__version__, "machine": platform.node(), "cpu_count": os.cpu_count(),
+           "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
            "x64": bool(a.x64), "setting": {"n": 500, "D": 12, "dim": 4, "n_rbf": 20, "n_points": a.n_points}}
 
     t = time.perf_counter()
@@ -234,27 +235,39 @@ def main(argv=None):
     c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path, reps=5)
     res["constrained_compile_s"], res["constrained_single_s"] = c["first_call_s"], c["run_s"]
 
-    thr = {"geodesic": {}, "constrained": {}}
-    for b in [k for k in BATCHES if k <= a.max_batch]:
-        thr["geodesic"][b] = b / timeit(lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_).path, reps=3)
-        if b <= (a.constrained_max_batch or a.max_batch):
-            thr["constrained"][b] = b / timeit(
-                lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_).path, reps=3)
-        print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'].get(b, float('nan')):.0f}/s",
-              flush=True)
-    res["throughput_paths_per_s"] = thr
+    out = Path(a.out) if a.out else Path(__file__).parent / "results" / f"core_{dev.platform}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save():  # after every step, so that a run cut short keeps what it measured
+        tmp = out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(res, indent=2))
+        tmp.replace(out)
 
     try:  # scipy TRF baseline: one trajectory as direct numerical optimisation of its waypoints
         res["scipy_trf_per_path_s"], _ = trf_baseline(m, QA, QB, np_)
         res["speedup_single_vs_trf"] = res["scipy_trf_per_path_s"] / res["geodesic_single_s"]
-        res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
     except Exception as e:  # pragma: no cover
         res["scipy_trf_error"] = repr(e)
+    save()
 
-    out = Path(a.out) if a.out else Path(__file__).parent / "results" / f"core_{dev.platform}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
-    print(json.dumps({k: v for k, v in res.items() if k != "throughput_paths_per_s"}, indent=2))
+    thr = {"geodesic": {}, "constrained": {}}
+    its = {"geodesic": {}, "constrained": {}}
+    res["throughput_paths_per_s"], res["iterations_max_median"] = thr, its
+    for b in [k for k in BATCHES if k <= a.max_batch]:
+        calls = {"geodesic": lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_)}
+        if b <= (a.constrained_max_batch or a.max_batch):
+            calls["constrained"] = lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)
+        for k, call in calls.items():
+            thr[k][b] = b / timeit(lambda: call().path, reps=3)
+            it = np.asarray(call().iterations)
+            its[k][b] = [int(it.max()), float(np.median(it))]
+        print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'].get(b, float('nan')):.0f}/s",
+              flush=True)
+        if "scipy_trf_per_path_s" in res:
+            res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
+        save()
+    print(json.dumps({k: v for k, v in res.items() if k not in ("throughput_paths_per_s", "iterations_max_median")},
+                     indent=2))
 
 
 if __name__ == "__main__":
