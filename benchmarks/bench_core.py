@@ -253,19 +253,18 @@ def main(argv=None):
     thr = {"geodesic": {}, "constrained": {}}
     its = {"geodesic": {}, "constrained": {}}
     res["throughput_paths_per_s"], res["iterations_max_median"] = thr, its
-    for b in [k for k in BATCHES if k <= a.max_batch]:
-        calls = {"geodesic": lambda: sg.geodesic(m, QA[:b], QB[:b], n_points=np_)}
-        if b <= (a.constrained_max_batch or a.max_batch):
-            calls["constrained"] = lambda: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)
-        for k, call in calls.items():
-            thr[k][b] = b / timeit(lambda: call().path, reps=3)
-            it = np.asarray(call().iterations)
+    calls = {"geodesic": lambda b: sg.geodesic(m, QA[:b], QB[:b], n_points=np_),
+             "constrained": lambda b: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)}
+    caps = {"geodesic": a.max_batch, "constrained": a.constrained_max_batch or a.max_batch}
+    for k, call in calls.items():  # the whole geodesic sweep first: it carries the throughput target
+        for b in [n for n in BATCHES if n <= caps[k]]:
+            thr[k][b] = b / timeit(lambda: call(b).path, reps=3)
+            it = np.asarray(call(b).iterations)
             its[k][b] = [int(it.max()), float(np.median(it))]
-        print(f"batch {b}: geodesic {thr['geodesic'][b]:.0f}/s constrained {thr['constrained'].get(b, float('nan')):.0f}/s",
-              flush=True)
-        if "scipy_trf_per_path_s" in res:
-            res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
-        save()
+            print(f"{k} batch {b}: {thr[k][b]:.0f}/s, iterations max {its[k][b][0]} median {its[k][b][1]}", flush=True)
+            if k == "geodesic" and "scipy_trf_per_path_s" in res:
+                res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
+            save()
     print(json.dumps({k: v for k, v in res.items() if k not in ("throughput_paths_per_s", "iterations_max_median")},
                      indent=2))
 
