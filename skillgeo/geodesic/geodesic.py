@@ -24,7 +24,10 @@ and (2L)^{-1} the inverse Hessian of err_length (a Sobolev preconditioner: the
 fixed points are those of the paper's plain projected gradient steps, reached in
 tens instead of thousands of iterations).  The loop is one `lax.while_loop`
 (or a `lax.scan`, `differentiable=True`) over a `GeodesicState`; it stops when
-the largest per-point move falls under tol * length, or at max_iter.
+the largest per-point move falls under tol * length, or at max_iter.  A batch
+runs it under `staged_while`, which hands the unfinished paths on to smaller
+gathered batches, so the batch pays about its mean iteration count, not its
+slowest path's (each path's iterates are those of its own loop).
 """
 
 from __future__ import annotations
