@@ -234,9 +234,9 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
                                jnp.asarray(params), stages=(B, 5, 2))
     assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
     assert int(batch.status[3]) == 3
+    single = jax.jit(lambda *a: _constrained_one(cap_model, *a, opts, jnp.asarray(params)))
     for i in range(B):
-        one = _constrained_one(cap_model, jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]),
-                               opts, jnp.asarray(params))
+        one = single(jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]))
         for f in ("iterations", "status", "detour", "constraint_ok"):
             assert bool(getattr(batch, f)[i] == getattr(one, f)), (i, f)
         np.testing.assert_allclose(np.asarray(batch.path[i]), np.asarray(one.path), rtol=0, atol=1e-9)

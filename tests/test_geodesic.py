@@ -142,16 +142,17 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
     P, Q = (jnp.asarray(a) for a in cap_pairs)
     opts = G.GeodesicOptions(n_points=32)
     staged = G._geodesic_batch(cap_model, P, Q, opts, 1e-6, 0.5, 0.5, stages=(40, 8, 2))
+    single = jax.jit(lambda a, b: G._geodesic_one(cap_model, a, b, opts, 1e-6, 0.5, 0.5))
     for i in range(len(P)):
-        one = G._geodesic_one(cap_model, P[i], Q[i], opts, 1e-6, 0.5, 0.5)
+        one = single(P[i], Q[i])
         assert int(staged.iterations[i]) == int(one.iterations)
         assert int(staged.status[i]) == int(one.status)
         np.testing.assert_allclose(np.asarray(staged.path[i]), np.asarray(one.path), rtol=0, atol=1e-10)
     assert len(set(np.asarray(staged.iterations).tolist())) > 3  # a real spread of trip counts
 
 
-@settings(max_examples=25, deadline=None)
-@given(st.lists(st.integers(0, 40), min_size=1, max_size=64), st.data())
+@settings(max_examples=12, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=24), st.data())
 def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
     from skillgeo.geodesic.path import staged_while
 

@@ -165,8 +165,9 @@ def iterate(step, done, state, max_iter: int, differentiable: bool):
 
 # each stage of `staged_while` keeps at most 1/shrink of the previous one's instances, and no
 # stage is smaller than `smallest`: on a GPU a loop trip over fewer than ~100 paths costs the
-# same launch latency as over 100, on a CPU the cost is per instance
-STAGES = {"gpu": (8, 128), "cpu": (4, 4)}
+# same launch latency as over 100, on a CPU the cost is per instance (each stage is one more copy
+# of the loop body to compile: fewer, coarser stages keep the first call short)
+STAGES = {"gpu": (8, 128), "cpu": (8, 8)}
 
 
 def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = None) -> tuple[int, ...]:
