@@ -1,5 +1,6 @@
 """Geodesics against analytic geometry: great circles on a cap, the unrolled swiss roll."""
 
+import importlib
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -162,11 +163,25 @@ def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
         sizes.append(data.draw(st.integers(1, sizes[-1])))
         if sizes[-1] == sizes[-2]:
             break
+    k = data.draw(st.integers(1, 4))  # steps per loop trip: more masked steps, the same iterates
     state = {"t": jnp.asarray(targets), "n": jnp.zeros(B, jnp.int32), "x": jnp.ones((B, 3))}
     out = staged_while(lambda s: {"t": s["t"], "n": s["n"] + 1, "x": 2.0 * s["x"]},
-                       lambda s: s["n"] >= s["t"], state, tuple(sizes))
+                       lambda s: s["n"] >= s["t"], state, tuple(sizes), steps_per_trip=k)
     np.testing.assert_array_equal(np.asarray(out["n"]), targets)
     np.testing.assert_array_equal(np.asarray(out["x"]), np.ones((B, 3)) * 2.0 ** np.asarray(targets)[:, None])
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch):
+    pathmod = importlib.import_module("skillgeo.geodesic.path")  # skillgeo.geodesic is also a function
+
+    step = lambda s: (s[0] + 1, s[1] * 1.5)  # noqa: E731
+    done = lambda s: s[0] >= 7  # noqa: E731
+    monkeypatch.setitem(pathmod.STEPS_PER_TRIP, "cpu", k)
+    n, x = pathmod.iterate(step, done, (jnp.asarray(0), jnp.asarray(1.0)), 50, differentiable=False)
+    assert int(n) == 7 and float(x) == 1.5**7
+    with pytest.raises(ValueError, match="k: expected"):
+        pathmod.trip(step, done, 0)
 
 
 def test_staged_while_rejects_bad_sizes():

@@ -25,6 +25,7 @@ __all__ = [
     "iterate",
     "staged_while",
     "stage_sizes",
+    "trip",
 ]
 
 
@@ -155,12 +156,46 @@ def iterate(step, done, state, max_iter: int, differentiable: bool):
     differentiation works.
     """
     if not differentiable:
-        return jax.lax.while_loop(lambda s: ~done(s), step, state)
+        return jax.lax.while_loop(lambda s: ~done(s), trip(step, done), state)
 
     def body(s, _):
         return jax.lax.cond(done(s), lambda x: x, step, s), None
 
     return jax.lax.scan(body, state, None, length=max_iter)[0]
+
+
+# loop steps per while-loop trip (per check of the loop predicate), per backend: XLA:GPU reads the
+# predicate back to the host after every trip, so k guarded steps per trip cut those round trips
+# k-fold at the price of at most k - 1 masked (no-op) steps per instance and k copies of the body
+STEPS_PER_TRIP = {"gpu": 1, "cpu": 1}
+
+
+def _backend() -> str:
+    return "cpu" if jax.default_backend() == "cpu" else "gpu"
+
+
+def _where_done(fin, old, new):
+    """Per instance: old where fin [B] (or a scalar) is True, else new (pytrees alike)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(fin.reshape(fin.shape + (1,) * (a.ndim - fin.ndim)), a, b),
+                                  old, new)
+
+
+def trip(step, done=None, k: int | None = None):
+    """One while-loop trip of k steps (default `STEPS_PER_TRIP`), each a no-op once done(state)
+    (the loop's own predicate), so the iterates are exactly those of one step per trip.
+    done=None: step masks finished instances itself and is simply repeated."""
+    k = STEPS_PER_TRIP[_backend()] if k is None else int(k)
+    if k < 1:
+        raise ValueError(f"k: expected at least one step per trip, got {k}")
+    if k == 1:
+        return step
+
+    def body(s):
+        for _ in range(k):
+            s = step(s) if done is None else _where_done(done(s), s, step(s))
+        return s
+
+    return body
 
 
 # each stage of `staged_while` keeps at most 1/shrink of the previous one's instances, and no
@@ -173,7 +208,7 @@ STAGES = {"gpu": (8, 128), "cpu": (8, 8)}
 def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = None) -> tuple[int, ...]:
     """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest
     (defaults per backend: `STAGES`)."""
-    d_shrink, d_small = STAGES["cpu" if jax.default_backend() == "cpu" else "gpu"]
+    d_shrink, d_small = STAGES[_backend()]
     shrink, smallest = shrink or d_shrink, smallest or d_small
     sizes = [batch]
     while sizes[-1] // shrink >= smallest:
@@ -181,7 +216,8 @@ def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = No
     return tuple(sizes)
 
 
-def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None):
+def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None,
+                 steps_per_trip: int | None = None):
     """A batched `lax.while_loop` that stops paying for the finished instances.
 
     step, done: act on one instance (as for `iterate`), as step(s) / done(s), or as
@@ -199,7 +235,9 @@ def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts
 
     Every instance takes exactly the steps it takes in `iterate` (a finished instance is
     never stepped again), so the results are those of the plain vmapped loop.  sizes:
-    static stage capacities, sizes[0] == B (default `stage_sizes(B)`).
+    static stage capacities, sizes[0] == B (default `stage_sizes(B)`).  steps_per_trip:
+    masked steps per loop trip (default `STEPS_PER_TRIP`); a stage may then hand on fewer
+    than sizes[k+1] instances, never other iterates.
     """
     batch = jax.tree_util.tree_leaves(state)[0].shape[0]
     sizes = stage_sizes(batch) if sizes is None else tuple(sizes)
@@ -212,15 +250,14 @@ def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts
     vstep, vdone = jax.vmap(one_step), jax.vmap(one_done)
 
     def masked_step(sub):
-        new, fin = vstep(sub), vdone(sub)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(fin.reshape(fin.shape + (1,) * (a.ndim - 1)), b, a), new, sub)
+        return _where_done(vdone(sub), sub, vstep(sub))
 
     full = (state, (consts, active))
     idx = jnp.arange(batch)
     for k, cap in enumerate(sizes):
         hand_on = sizes[k + 1] if k + 1 < len(sizes) else 0
         sub = jax.tree_util.tree_map(lambda x: x[idx], full) if k else full
-        sub = jax.lax.while_loop(lambda s: jnp.sum(~vdone(s)) > hand_on, masked_step, sub)
+        sub = jax.lax.while_loop(lambda s: jnp.sum(~vdone(s)) > hand_on, trip(masked_step, None, steps_per_trip), sub)
         full = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), full, sub) if k else sub
         if hand_on:
             # the unfinished first (a stable sort of the done flags), then fill up with finished ones
