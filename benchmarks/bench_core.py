@@ -218,7 +218,9 @@ def main(argv=None):
 
     dev = jax.devices()[0]
     device = f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
-    X, QA, QB, OBS = core_problem(max_batch=max([a.max_batch] + [int(n) for n in a.batches.split(",") if n]))
+    asked = [int(n) for n in a.batches.split(",") if n]
+    grid = asked or BATCHES
+    X, QA, QB, OBS = core_problem(max_batch=max([a.max_batch] + asked))
     res = {"device": device, "jax": jax.__version__, "machine": platform.node(), "cpu_count": os.cpu_count(),
            "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
            "x64": bool(a.x64), "setting": {"n": 500, "D": 12, "dim": 4, "n_rbf": 20, "n_points": a.n_points}}
@@ -258,7 +260,6 @@ def main(argv=None):
              "constrained": lambda b: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)}
     caps = {"geodesic": a.max_batch, "constrained": a.constrained_max_batch or a.max_batch}
     for k, call in calls.items():  # the whole geodesic sweep first: it carries the throughput target
-        grid = [int(n) for n in a.batches.split(",")] if a.batches else BATCHES
         for b in [n for n in grid if n <= caps[k]]:
             thr[k][b] = b / timeit(lambda: call(b).path, reps=3)
             it = np.asarray(call(b).iterations)
