@@ -65,6 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
 from skillgeo.geodesic.geodesic import (
     GeodesicOptions,
@@ -394,7 +395,7 @@ def _constrained_batch(model, q_start, q_end, obstacles, mask, opts: Constrained
     return jax.vmap(_finish, in_axes=(None, 0, 0, 0, 0))(model, s, c, geo.length, use_detour)
 
 
-@partial(jax.jit, static_argnames=("opts",))
+@partial(jit, static_argnames=("opts",))
 def _constrained_jit(model, q_start, q_end, obstacles, mask, opts, params):
     if q_start.ndim == 2:
         return _constrained_batch(model, q_start, q_end, obstacles, mask, opts, params)

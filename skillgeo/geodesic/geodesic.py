@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
 from skillgeo.geodesic.path import (
     support_distance,
@@ -250,7 +251,7 @@ def _geodesic_batch(model, q_start, q_end, opts: GeodesicOptions, tol, eta_stick
     return jax.vmap(_result, in_axes=(None, 0))(model, s)
 
 
-@partial(jax.jit, static_argnames=("opts",))
+@partial(jit, static_argnames=("opts",))
 def _geodesic_jit(model, q_start, q_end, opts, tol, eta_stick, eta_len):
     if q_start.ndim == 2:
         return _geodesic_batch(model, q_start, q_end, opts, tol, eta_stick, eta_len)

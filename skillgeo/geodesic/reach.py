@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
 from skillgeo.geodesic.path import safe_norm
 from skillgeo.manifold.model import TangentModel, _tangent_basis
@@ -78,7 +79,7 @@ def _project_one(model, q, n_steps: int, alpha):
     return ProjectResult(p, safe_norm(q - p), k)
 
 
-@partial(jax.jit, static_argnames=("n_steps",))
+@partial(jit, static_argnames=("n_steps",))
 def _project_jit(model, q, n_steps, alpha):
     fn = partial(_project_one, n_steps=n_steps, alpha=alpha)
     return jax.vmap(fn, in_axes=(None, 0))(model, q) if q.ndim == 2 else fn(model, q)
@@ -132,7 +133,7 @@ def _reach_one(model, q_start, x_goal, fk: Callable, max_iter: int, tol, mu, max
     return ReachResult(s.q, fk(s.q), s.res, s.it, status.astype(jnp.int32), sd)
 
 
-@partial(jax.jit, static_argnames=("fk", "max_iter"))
+@partial(jit, static_argnames=("fk", "max_iter"))
 def _reach_jit(model, q_start, x_goal, fk, max_iter, tol, mu, max_step, support):
     fn = partial(_reach_one, fk=fk, max_iter=max_iter, tol=tol, mu=mu, max_step=max_step, support=support)
     if x_goal.ndim == 2:

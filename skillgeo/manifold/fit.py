@@ -39,6 +39,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
+from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
 from skillgeo.manifold.features import choose_centres, rbf_features
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
@@ -117,7 +118,7 @@ def _als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter):
     return jax.lax.while_loop(cond, body, s0)
 
 
-_als_restarts = jax.jit(
+_als_restarts = jit(
     jax.vmap(_als, in_axes=(0, None, None, None, None, None, None)),
     static_argnums=(6,),
 )

@@ -16,6 +16,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from skillgeo._jit import jit
 from skillgeo.manifold.features import rbf_features
 
 __all__ = [
@@ -141,12 +142,12 @@ def _projector(model: TangentModel, x: jax.Array) -> jax.Array:
     return Q @ Q.T
 
 
-tangent = jax.jit(_tangent)
+tangent = jit(_tangent)
 tangent.__doc__ = """H_theta(x) [D, d] at one point x [D]; jit-ed, vmap-able, differentiable in x.
 
 Batch with `jax.vmap(skillgeo.tangent, in_axes=(None, 0))(model, xs)`.
 """
-tangent_basis = jax.jit(_tangent_basis)
+tangent_basis = jit(_tangent_basis)
 tangent_basis.__doc__ = _tangent_basis.__doc__
-projector = jax.jit(_projector)
+projector = jit(_projector)
 projector.__doc__ = _projector.__doc__

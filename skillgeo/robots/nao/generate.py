@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.geodesic.constrained import curvature, s_mean_curv
 from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_one, in_dtype
 from skillgeo.geodesic.path import (
@@ -122,7 +123,7 @@ def _max_step(model) -> float:
 
 
 def _task_points(model, fk):
-    return jax.jit(jax.vmap(fk))(model.samples)
+    return jit(jax.vmap(fk))(model.samples)
 
 
 def _nearest(tasks, x):
@@ -170,7 +171,7 @@ def _step_one(sw_model, sh_model, sw_tasks, sh_tasks, start, goal, support_xy, l
     return StepBatch(legs, qpos, status, res, sd, g1.status, g2.status, sole, goal, start)
 
 
-@partial(jax.jit, static_argnames=("leg", "opts"))
+@partial(jit, static_argnames=("leg", "opts"))
 def _steps_jit(sw_model, sh_model, sw_tasks, sh_tasks, start, goal, support_xy, leg, opts, sw_step, sh_step):
     fn = partial(_step_one, leg=leg, opts=opts, sw_step=sw_step, sh_step=sh_step)
     return jax.vmap(fn, in_axes=(None, None, None, None, 0, 0, None))(
@@ -241,7 +242,7 @@ def random_step_goals(n: int, swing_leg: int, rng: np.random.Generator, length=(
     return np.stack([sx, side * w0], 1), np.stack([sx + L, side * w1], 1), L, w1
 
 
-@partial(jax.jit, static_argnames=("leg",))
+@partial(jit, static_argnames=("leg",))
 def sole_paths(legs, leg: int):
     """Swing sole ``[..., P, 3]`` (frame S) of leg-angle paths ``[..., P, 11]``."""
     flat = legs.reshape(-1, legs.shape[-1])
@@ -414,7 +415,7 @@ def _refine_one(model, path0, centre, radius, leg: int, n_iter: int, min_apex, m
     return p, clear
 
 
-@partial(jax.jit, static_argnames=("leg", "n_iter"))
+@partial(jit, static_argnames=("leg", "n_iter"))
 def _avoid_task_jit(model, paths, centre, radius, leg, n_iter, min_apex, params):
     fn = partial(_refine_one, leg=leg, n_iter=n_iter)
     return jax.vmap(lambda p, c, r: fn(model, p, c, r, min_apex=min_apex, margin=params[0], skin=params[1],
@@ -439,7 +440,7 @@ def avoid_task_space(skills: sk.SkillSet, leg: int, steps: StepBatch, centre, ra
                            jnp.asarray(opts.min_apex, dt), params)
 
 
-@partial(jax.jit, static_argnames=("leg",))
+@partial(jit, static_argnames=("leg",))
 def _legs_to_qpos(legs, leg, sup):
     return jax.vmap(jax.vmap(lambda q: sk.leg_to_qpos(q, leg, sup)))(legs)
 

@@ -24,6 +24,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from skillgeo._jit import jit
+
 
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)  # mujoco enums do not compare equal to numpy ints
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
@@ -157,7 +159,7 @@ def make_fk(model: mujoco.MjModel | None = None):
         model = load_model()
     tree = kinematic_tree(model)
 
-    @jax.jit
+    @jit
     def fk(qpos):
         qpos = jnp.asarray(qpos)
         if qpos.ndim == 0 or qpos.shape[-1] != tree.nq:

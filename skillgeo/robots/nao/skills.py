@@ -65,6 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import skillgeo as sg
+from skillgeo._jit import jit
 from skillgeo.robots import nao
 from skillgeo.robots.nao import steps as st
 from skillgeo.robots.nao.kinematics import kinematic_tree
@@ -211,7 +212,7 @@ def foot_box_distance(sole_pos: jax.Array, sole_rot: jax.Array, centre: jax.Arra
 # Training samples and learning
 
 
-@partial(jax.jit, static_argnames=("swing_leg",))
+@partial(jit, static_argnames=("swing_leg",))
 def _tasks_batch(q, swing_leg):
     return jax.vmap(lambda x: shift_task(x, swing_leg))(q)
 

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.robots import nao
 from skillgeo.robots.nao.kinematics import axis_angle_to_mat, kinematic_tree, quat_to_mat
 
@@ -319,7 +320,7 @@ def _jax_solver(n_iter: int, n_warm: int, w: Weights):
         _, out = jax.lax.scan(along, jnp.asarray(pr["z0"], dt), idx)
         return tuple(a[n_warm:] for a in out)
 
-    return jax.jit(jax.vmap(one_traj))
+    return jit(jax.vmap(one_traj))
 
 
 def _finish(out, tol: Tolerances, seconds: float) -> StepSolution:
@@ -373,7 +374,7 @@ def _scipy_fns(w: Weights):
         errs = pose_errors(z, sp, cx, sup, leg, w=w)
         return (r @ r, errs[-1], z_to_qpos(z), *errs[:-1])
 
-    return jax.jit(f), jax.jit(jax.jacfwd(f)), jax.jit(post)
+    return jit(f), jit(jax.jacfwd(f)), jit(post)
 
 
 def solve_scipy(targets: StepTargets, tol: Tolerances = Tolerances(), weights: Weights = Weights(),
