@@ -191,3 +191,19 @@ def test_staged_while_rejects_bad_sizes():
         staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (4, 2))
     with pytest.raises(ValueError, match="sizes"):
         staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (8, 2, 4))
+
+
+def test_coinciding_endpoints_converge_at_once(cap_model, cap_pairs):
+    """q_start == q_end is a zero-length path: converged in a few iterations, not at the cap
+    (in float64 the path's 1e-15 rounding noise must not count as motion against a length of 1e-15)."""
+    P, Q = cap_pairs
+    qs = np.concatenate([P[:3], P[:2]])
+    qe = np.concatenate([P[:3], Q[:2]])  # 3 coinciding pairs, 2 ordinary ones in the same batch
+    for r in (sg.geodesic(cap_model, qs, qe), sg.geodesic(cap_model, qs[0], qe[0])):
+        st = np.atleast_1d(np.asarray(r.status))
+        it = np.atleast_1d(np.asarray(r.iterations))
+        L = np.atleast_1d(np.asarray(r.length))
+        k = min(3, st.size)
+        assert np.all(st == 0), st
+        assert np.all(it[:k] <= 5), it
+        assert np.all(L[:k] < 1e-9), L

@@ -138,7 +138,10 @@ def _graph_path(model: TangentModel, q0, q1, n_points: int):
 
     _, verts = jax.lax.scan(hop, s, None, length=model.max_hops + 1)
     poly = jnp.concatenate([q0[None], X[verts], X[t][None], q1[None]])
-    return resample(poly, n_points)
+    # Both endpoints nearest the same sample: the detour through it would fold the path back on
+    # itself (q0 -> x_s -> q1, twice their distance to x_s, shortened only slowly); go straight.
+    straight = q0 + jnp.linspace(0.0, 1.0, poly.shape[0], dtype=q0.dtype)[:, None] * (q1 - q0)
+    return resample(jnp.where(s == t, straight, poly), n_points)
 
 
 def initial_path(model: TangentModel, q_start, q_end, opts: GeodesicOptions):
@@ -165,6 +168,10 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
     both step sizes are halved; accepted iterations grow them back (x1.5, capped at
     the requested ones).  This keeps the path from cutting through the ambient
     space where the model is extrapolating (e.g. between swiss-roll layers).
+
+    Converged: the largest point move of an accepted iteration is <= tol * max(L, 1e-6 *
+    model.support); the floor makes a zero-length path (q_start == q_end) converge at once
+    instead of chasing its own rounding noise.
     """
     Linv = inv_laplacian(opts.n_points, model.theta.dtype)
 
@@ -182,15 +189,16 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
         Q, Qm = path_frames(model, p)
         e = err_manifold(model, p, Qm)
         L = path_length(p)
+        L_ref = jnp.maximum(L, 1e-6 * model.support)  # length scale of the tests, floored
         inside = jnp.all(support_distance(model, p) <= model.support)
-        ok = (e <= 2.0 * s.err + 1e-6 * L * L) & jnp.isfinite(e) & inside
+        ok = (e <= 2.0 * s.err + 1e-6 * L_ref * L_ref) & jnp.isfinite(e) & inside
         if feasible is not None:
             ok = ok & feasible(p, c)
         keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
         new_ref = jnp.minimum(e, s.err) if err_ref == "best" else e
-        return GeodesicState(keep(p, s.path), s.it + 1, moved, moved <= tol * jnp.maximum(L, 1e-30),
+        return GeodesicState(keep(p, s.path), s.it + 1, moved, moved <= tol * L_ref,
                              keep(new_ref, s.err), scale, keep(Q, s.Q), keep(Qm, s.Qm))
 
     def done(s, c=None):
