@@ -2,7 +2,7 @@
 
 XLA:GPU runs float32 matrix products in TensorFloat-32 by default (10-bit mantissa inputs), which
 is enough for neural networks but not for geometry: on an H200 the geodesic loop's convergence
-test (point moves <= 1e-4 of the length) never triggers under TF32 and every path runs to its
+test (largest point move <= 1e-6 of the length) never fires under TF32 and every path runs to its
 iteration cap (30.6k paths/s at batch 4,096, all at 300 iterations; 187k paths/s, median 26
 iterations, at full precision; `benchmarks/ROOFLINE.md`).  CPUs compute float32 products exactly
 either way, and float64 is unaffected.  The setting applies while a function is traced, so it

@@ -194,8 +194,9 @@ def test_staged_while_rejects_bad_sizes():
 
 
 def test_coinciding_endpoints_converge_at_once(cap_model, cap_pairs):
-    """q_start == q_end is a zero-length path: converged in a few iterations, not at the cap
-    (in float64 the path's 1e-15 rounding noise must not count as motion against a length of 1e-15)."""
+    """q_start == q_end is a zero-length path: converged in a few iterations, not at the cap.
+    (The graph start used to go out to the endpoints' shared nearest sample and back, a fold that
+    the shortening steps undid only geometrically slowly: 300 iterations, status 1.)"""
     P, Q = cap_pairs
     qs = np.concatenate([P[:3], P[:2]])
     qe = np.concatenate([P[:3], Q[:2]])  # 3 coinciding pairs, 2 ordinary ones in the same batch

@@ -65,8 +65,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
+from skillgeo._jit import jit
 from skillgeo.geodesic.geodesic import (
     GeodesicOptions,
     _geodesic_batch,

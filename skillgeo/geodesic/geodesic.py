@@ -40,8 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
+from skillgeo._jit import jit
 from skillgeo.geodesic.path import (
     support_distance,
     err_manifold,
@@ -170,8 +170,8 @@ def _loop(model, opts: GeodesicOptions, tol, eta_stick, eta_len, limit=None, fea
     space where the model is extrapolating (e.g. between swiss-roll layers).
 
     Converged: the largest point move of an accepted iteration is <= tol * max(L, 1e-6 *
-    model.support); the floor makes a zero-length path (q_start == q_end) converge at once
-    instead of chasing its own rounding noise.
+    model.support); the floor keeps the rounding noise of a (near) zero-length path from
+    counting as motion (with q_start == q_end the graph start is already the constant path).
     """
     Linv = inv_laplacian(opts.n_points, model.theta.dtype)
 

@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
+from skillgeo._jit import jit
 from skillgeo.geodesic.path import safe_norm
 from skillgeo.manifold.model import TangentModel, _tangent_basis
 

@@ -39,8 +39,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
-from skillgeo._jit import jit
 from skillgeo._checks import as_finite_array
+from skillgeo._jit import jit
 from skillgeo.manifold.features import choose_centres, rbf_features
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
 
