@@ -53,7 +53,7 @@ def _assert_highest(original, seen):
     assert not bad, f"{len(bad)} of {len(precisions)} dot_general ops below HIGHEST: {sorted(set(bad))}"
 
 
-def test_geodesic_constrained_reach_products_are_highest(cap_model, monkeypatch):
+def test_geodesic_constrained_project_products_are_highest(cap_model, monkeypatch):
     a = np.array([np.sin(0.6), 0.0, np.cos(0.6)])
     b = np.array([0.0, np.sin(0.6), np.cos(0.6)])
     for module, name, call in [
