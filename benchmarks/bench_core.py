@@ -173,12 +173,12 @@ def trf_baseline(model, QA, QB, n_points, reps=3):
     lengths, nfev, njev)."""
     from scipy.optimize import least_squares
 
-    from skillgeo.manifold.model import _tangent_basis
+    from skillgeo.manifold.model import tangent_basis
 
     def residual_fn(z, qa, qb):
         P = jnp.concatenate([qa[None], z.reshape(n_points - 2, -1), qb[None]])
         d = jnp.diff(P, axis=0)
-        Q = jax.vmap(_tangent_basis, in_axes=(None, 0))(model, 0.5 * (P[1:] + P[:-1]))
+        Q = jax.vmap(tangent_basis, in_axes=(None, 0))(model, 0.5 * (P[1:] + P[:-1]))
         nrm = d - jnp.einsum("nDd,nd->nD", Q, jnp.einsum("nDd,nD->nd", Q, d))
         return jnp.concatenate([d.ravel(), 10.0 * nrm.ravel()])
 

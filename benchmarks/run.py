@@ -239,7 +239,7 @@ def cast_model(model, dtype):
 
 def bench_fit(sg, core, plan, itemsize):
     """fit scaling sweeps: one dict per (parameter, value) with times, memory and the estimate."""
-    from skillgeo.manifold.fit import shortest_path_predecessors
+    from skillgeo.manifold.lsml import shortest_path_predecessors
 
     out = {"base": dict(BASE), "restarts": 8, "store_paths": False, "sweeps": {}}
     cache = {}

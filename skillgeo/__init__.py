@@ -4,7 +4,7 @@ Havoutis & Ramamoorthy, "Constrained geodesic trajectory generation on learnt
 skill manifolds", IROS 2010; LSML after Dollar et al. 2007.
 """
 
-from skillgeo.geodesic import (
+from skillgeo.geodesics import (
     ConstrainedResult,
     GeodesicResult,
     ProjectResult,
@@ -29,6 +29,7 @@ from skillgeo.manifold import (
     tangent_basis,
 )
 from skillgeo.parallel import batch_mesh, shard_batch, sharded
+from skillgeo.status import Status, explain
 
 __version__ = "0.1.0"
 
@@ -56,4 +57,6 @@ __all__ = [
     "batch_mesh",
     "shard_batch",
     "sharded",
+    "Status",
+    "explain",
 ]

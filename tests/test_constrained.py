@@ -58,7 +58,7 @@ def test_smoothing_lowers_max_curvature(constrained_pair):
 
 
 def test_batch_with_masks_compiles_once(cap_model, patch_case):
-    from skillgeo.geodesic.constrained import _constrained_jit
+    from skillgeo.geodesics.constrained import _constrained_jit
 
     qs, qe, obs = patch_case
     m = 320
@@ -127,7 +127,7 @@ def test_detour_matches_scipy_dijkstra(cap_model, patch_case):
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from skillgeo.geodesic.detour import detour_path, detour_vertices
+    from skillgeo.geodesics.detour import detour_path, detour_vertices
 
     qs, qe, obs = patch_case
     X = np.asarray(cap_model.samples)
@@ -213,8 +213,8 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     """The batched pipeline (every loop under `staged_while`, each start loop stepping only its
     paths) gives every path the iterations of its own single-path run: detoured, clear,
     force-bent and infeasible cases mixed in one batch."""
-    from skillgeo.geodesic.constrained import ConstrainedOptions, _constrained_batch, _constrained_one
-    from skillgeo.geodesic.geodesic import GeodesicOptions
+    from skillgeo.geodesics.constrained import ConstrainedOptions, _constrained_batch, _constrained_one
+    from skillgeo.geodesics.unconstrained import GeodesicOptions
 
     qs, qe, obs = patch_case
     rng = np.random.default_rng(5)

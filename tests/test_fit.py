@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import subspace_angles
 
 import skillgeo as sg
-from skillgeo.manifold.fit import FitOptions
+from skillgeo.manifold.lsml import FitOptions
 
 
 def _angles_deg(model, X, T_true):
@@ -62,7 +62,7 @@ def test_eps_step_matches_scipy_lstsq(cap_model, cap_data):
     """The eps-step is a ridge least-squares problem: compare with scipy.linalg.lstsq."""
     from scipy.linalg import lstsq
 
-    from skillgeo.manifold.fit import _eps_step
+    from skillgeo.manifold.lsml import _eps_step
 
     X, _ = cap_data
     rng = np.random.default_rng(3)
@@ -83,7 +83,7 @@ def test_theta_step_matches_scipy_lstsq():
     """The theta-step normal equations against a dense scipy least-squares solve."""
     from scipy.linalg import lstsq
 
-    from skillgeo.manifold.fit import _theta_step
+    from skillgeo.manifold.lsml import _theta_step
 
     rng = np.random.default_rng(4)
     E, f, d, D = 40, 5, 2, 3

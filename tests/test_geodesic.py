@@ -74,7 +74,7 @@ def test_swiss_roll_unrolled_distance(roll_model):
 
 
 def test_second_call_does_not_recompile(cap_model, cap_pairs):
-    from skillgeo.geodesic.geodesic import _geodesic_jit
+    from skillgeo.geodesics.unconstrained import _geodesic_jit
 
     P, Q = cap_pairs
     sg.geodesic(cap_model, P[0], Q[0])
@@ -96,7 +96,7 @@ def test_bad_input(cap_model):
 
 
 def test_nan_inside_jit_is_a_status(cap_model):
-    from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_jit
+    from skillgeo.geodesics.unconstrained import GeodesicOptions, _geodesic_jit
 
     q = jnp.array([[0.0, 0.0, 1.0], [jnp.nan, 0.0, 1.0]])
     qe = jnp.array([[0.3, 0.0, 0.95], [0.3, 0.0, 0.95]])
@@ -127,7 +127,7 @@ def test_gradient_of_length_wrt_end_matches_finite_differences(cap_model):
 
 @pytest.mark.parametrize("n", [3, 4, 20, 65])
 def test_inv_laplacian_closed_form_equals_numpy_inverse(n):
-    from skillgeo.geodesic.path import inv_laplacian
+    from skillgeo.geodesics.path import inv_laplacian
 
     m = n - 2
     L = 2 * np.eye(m) - np.eye(m, k=1) - np.eye(m, k=-1)
@@ -139,7 +139,7 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
     subsets) takes, for every path, exactly the iterations of that path's own loop."""
     import importlib
 
-    G = importlib.import_module("skillgeo.geodesic.geodesic")
+    G = importlib.import_module("skillgeo.geodesics.unconstrained")
     P, Q = (jnp.asarray(a) for a in cap_pairs)
     opts = G.GeodesicOptions(n_points=32)
     staged = G._geodesic_batch(cap_model, P, Q, opts, 1e-6, 0.5, 0.5, stages=(40, 8, 2))
@@ -155,7 +155,7 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
 @settings(max_examples=12, deadline=None)
 @given(st.lists(st.integers(0, 40), min_size=1, max_size=24), st.data())
 def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
-    from skillgeo.geodesic.path import staged_while
+    from skillgeo.geodesics.path import staged_while
 
     B = len(targets)
     sizes = [B]
@@ -173,7 +173,7 @@ def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
 
 @pytest.mark.parametrize("k", [1, 3])
 def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch):
-    pathmod = importlib.import_module("skillgeo.geodesic.path")  # skillgeo.geodesic is also a function
+    pathmod = importlib.import_module("skillgeo.geodesics.path")  # skillgeo.geodesics is also a function
 
     step = lambda s: (s[0] + 1, s[1] * 1.5)  # noqa: E731
     done = lambda s: s[0] >= 7  # noqa: E731
@@ -185,7 +185,7 @@ def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch
 
 
 def test_staged_while_rejects_bad_sizes():
-    from skillgeo.geodesic.path import staged_while
+    from skillgeo.geodesics.path import staged_while
 
     with pytest.raises(ValueError, match="sizes"):
         staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (4, 2))

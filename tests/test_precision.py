@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import skillgeo as sg
-# `skillgeo.geodesic.geodesic` etc. are also the names of functions: import the modules by path
+# `skillgeo.geodesics.unconstrained` etc. are also the names of functions: import the modules by path
 geodesic_mod, constrained_mod, reach_mod, fit_mod = (
     importlib.import_module(f"skillgeo.{m}")
     for m in ("geodesic.geodesic", "geodesic.constrained", "geodesic.reach", "manifold.fit")

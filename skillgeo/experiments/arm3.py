@@ -67,13 +67,13 @@ def _fk_factory(arm):
 
 def _heldout_residual(model, X, edges):
     """Relative residual sum min_eps ||H(xbar) eps - Delta||^2 / sum ||Delta||^2 over edges [E, 2]."""
-    from skillgeo.manifold.model import _tangent_basis
+    from skillgeo.manifold.model import tangent_basis
 
     Xj = jnp.asarray(X)
     i, j = edges[:, 0], edges[:, 1]
     mid = 0.5 * (Xj[i] + Xj[j])
     Delta = Xj[j] - Xj[i]
-    Q = jax.vmap(_tangent_basis, in_axes=(None, 0))(model, mid)
+    Q = jax.vmap(tangent_basis, in_axes=(None, 0))(model, mid)
     r = Delta - jnp.einsum("eDd,ed->eD", Q, jnp.einsum("eDd,eD->ed", Q, Delta))
     return float(jnp.sum(r**2) / jnp.sum(Delta**2))
 
@@ -83,7 +83,7 @@ def cross_validate(X, task, dim, n_rbfs, widths, folds, key, restarts=4, max_ite
     samples' graph edges by the part of each difference the learnt tangent space
     cannot explain (held-out relative err_M).  Returns (scores [n_rbf, width], best pair)."""
     import skillgeo as sg
-    from skillgeo.manifold.fit import FitOptions
+    from skillgeo.manifold.lsml import FitOptions
 
     n = len(X)
     rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
@@ -207,7 +207,7 @@ def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> di
     import skillgeo as sg
     from skillgeo.experiments.plots import arm3 as plots
     from skillgeo.experiments.progress import bar
-    from skillgeo.manifold.fit import FitOptions
+    from skillgeo.manifold.lsml import FitOptions
     from skillgeo.robots import planar_arm
 
     if len(cfg.link_lengths) != 3 or len(cfg.weights) != 3:

@@ -5,7 +5,7 @@
 with phi the radial basis features of `skillgeo.manifold.features`.  The model
 also keeps its training samples and neighbourhood graph (with all-pairs
 shortest-path predecessors) so that geodesics can be initialised through the
-data (`skillgeo.geodesic`).
+data (`skillgeo.geodesics`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from skillgeo._jit import jit
 from skillgeo.manifold.features import rbf_features
 
 __all__ = [
@@ -27,6 +26,10 @@ __all__ = [
     "projector",
     "features",
 ]
+
+# the kernels run inside skillgeo's programs (traced at full precision, `skillgeo._jit`) and inside a
+# user's own jit: their products ask for full float32 precision themselves (XLA:GPU's default is TF32)
+_HIGHEST = jax.lax.Precision.HIGHEST
 
 
 @partial(
@@ -104,15 +107,17 @@ def features(model: TangentModel, x: jax.Array) -> jax.Array:
     return rbf_features(x, model.centres, model.width, model.normalized)
 
 
-def _tangent(model: TangentModel, x: jax.Array) -> jax.Array:
-    """H_theta(x) [D, d] for one point x [D] (not orthonormal)."""
-    return jnp.einsum("k,kDd->Dd", features(model, x), model.theta)
+def tangent(model: TangentModel, x: jax.Array) -> jax.Array:
+    """H_theta(x) [D, d] at one point x [D] (not orthonormal); a kernel: jit/vmap/grad-able.
+
+    Batch with `jax.vmap(skillgeo.tangent, in_axes=(None, 0))(model, xs)`."""
+    return jnp.einsum("k,kDd->Dd", features(model, x), model.theta, precision=_HIGHEST)
 
 
 _GRAM_SCHMIDT_MAX_DIM = 16  # unrolled Gram-Schmidt up to this d, Cholesky beyond
 
 
-def _tangent_basis(model: TangentModel, x: jax.Array) -> jax.Array:
+def tangent_basis(model: TangentModel, x: jax.Array) -> jax.Array:
     """Orthonormal basis Q [D, d] of span H_theta(x): Q = H L^{-T}, H^T H = L L^T.
 
     Q is the Q factor of H = Q R with positive diag(R) (R = L^T), computed for
@@ -122,32 +127,22 @@ def _tangent_basis(model: TangentModel, x: jax.Array) -> jax.Array:
     (unlike a QR or SVD with sign and ordering ambiguities), so it is safe to
     differentiate.
     """
-    H = _tangent(model, x)
+    H = tangent(model, x)
     d = H.shape[1]
     if d > _GRAM_SCHMIDT_MAX_DIM:
-        L = jnp.linalg.cholesky(H.T @ H)
+        L = jnp.linalg.cholesky(jnp.matmul(H.T, H, precision=_HIGHEST))
         return jax.scipy.linalg.solve_triangular(L, H.T, lower=True).T
     cols = []
     for k in range(d):
         v = H[:, k]
         for q in cols:
-            v = v - jnp.dot(q, v) * q
-        cols.append(v * jax.lax.rsqrt(jnp.dot(v, v)))
+            v = v - jnp.dot(q, v, precision=_HIGHEST) * q
+        cols.append(v * jax.lax.rsqrt(jnp.dot(v, v, precision=_HIGHEST)))
     return jnp.stack(cols, axis=1)
 
 
-def _projector(model: TangentModel, x: jax.Array) -> jax.Array:
-    """Orthogonal projector P [D, D] onto the tangent space at x: P = Q Q^T."""
-    Q = _tangent_basis(model, x)
-    return Q @ Q.T
+def projector(model: TangentModel, x: jax.Array) -> jax.Array:
+    """Orthogonal projector P [D, D] onto the tangent space at x [D]: P = Q Q^T."""
+    Q = tangent_basis(model, x)
+    return jnp.matmul(Q, Q.T, precision=_HIGHEST)
 
-
-tangent = jit(_tangent)
-tangent.__doc__ = """H_theta(x) [D, d] at one point x [D]; jit-ed, vmap-able, differentiable in x.
-
-Batch with `jax.vmap(skillgeo.tangent, in_axes=(None, 0))(model, xs)`.
-"""
-tangent_basis = jit(_tangent_basis)
-tangent_basis.__doc__ = _tangent_basis.__doc__
-projector = jit(_projector)
-projector.__doc__ = _projector.__doc__

@@ -65,13 +65,13 @@ def fig2a(surf, path):
 
 def fig2b(surf, edges, model, path):
     """Neighbourhood graph (task-space inset) and learnt tangent bases at the RBF centres."""
-    from skillgeo.manifold.model import _tangent
+    from skillgeo.manifold.model import tangent
 
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     _surface(ax, surf)
     c = np.asarray(model.centres)
-    H = np.asarray(jax.vmap(_tangent, in_axes=(None, 0))(model, jnp.asarray(c)))
+    H = np.asarray(jax.vmap(tangent, in_axes=(None, 0))(model, jnp.asarray(c)))
     scale = 0.25 * np.ptp(surf.q, axis=0).max() / np.linalg.norm(H, axis=1).max()
     ax.scatter(*c.T, s=20, c="k", depthshade=False)
     for col, k in (("tab:blue", 0), ("tab:green", 1)):

@@ -17,8 +17,8 @@ One step of swing leg ``l`` (0 left, 1 right), task-space targets in the support
    (:func:`skills.leg_to_qpos`).
 
 The four stages run in ONE jitted XLA program, vmapped over a batch of steps of one leg (it
-calls the per-point kernels ``_reach_one``/``_geodesic_one`` of :mod:`skillgeo.geodesic`, the same
-code that ``skillgeo.reach``/``skillgeo.geodesic`` jit one by one).  A goal whose reach leaves the
+calls the per-point kernels ``_reach_one``/``_geodesic_one`` of :mod:`skillgeo.geodesics`, the same
+code that ``skillgeo.reach``/``skillgeo.geodesics`` jit one by one).  A goal whose reach leaves the
 manifold's support (or does not converge) gets a status (:data:`STEP_STATUS`), never a silent
 extrapolation.
 
@@ -33,7 +33,7 @@ must keep ``||p_sw^S - c|| >= r + margin``, the paper's foot-midpoint-vs-circle 
   every interior point with ``h < skin`` is moved by the Gauss-Newton step
   ``dq = (skin - h) P g / ||P g||^2`` (``g = grad h``, ``P`` the learnt tangent projector), then
   curvature smoothing and a length (Sobolev) step in the tangent space and a stick step on err_M
-  (helpers of :mod:`skillgeo.geodesic.path`), until at rest with every constraint met (a while_loop).
+  (helpers of :mod:`skillgeo.geodesics.path`), until at rest with every constraint met (a while_loop).
 """
 
 from __future__ import annotations
@@ -46,12 +46,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
-from skillgeo.geodesic.constrained import curvature, s_mean_curv
-from skillgeo.geodesic.geodesic import GeodesicOptions, _geodesic_one, in_dtype
-from skillgeo.geodesic.path import (
+from skillgeo.geodesics.constrained import curvature, s_mean_curv
+from skillgeo.geodesics.unconstrained import GeodesicOptions, _geodesic_one, in_dtype
+from skillgeo.geodesics.path import (
     clip_moves, frames, inv_laplacian, path_length, resample, safe_norm, stick_step, tangential,
 )
-from skillgeo.geodesic.reach import _reach_one
+from skillgeo.geodesics.reaching import _reach_one
 from skillgeo.robots.nao import skills as sk
 
 __all__ = ["STEP_STATUS", "StepOptions", "StepBatch", "generate_steps", "random_step_goals",

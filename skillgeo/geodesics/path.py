@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from skillgeo.manifold.model import TangentModel, _tangent_basis
+from skillgeo.manifold.model import TangentModel, tangent_basis
 
 __all__ = [
     "frames",
@@ -38,7 +38,7 @@ def safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
 
 def frames(model: TangentModel, points: jax.Array) -> jax.Array:
     """Orthonormal tangent bases Q [n, D, d] at points [n, D]."""
-    return jax.vmap(_tangent_basis, in_axes=(None, 0))(model, points)
+    return jax.vmap(tangent_basis, in_axes=(None, 0))(model, points)
 
 
 def path_frames(model: TangentModel, path: jax.Array) -> tuple[jax.Array, jax.Array]:

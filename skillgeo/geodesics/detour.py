@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from skillgeo.geodesic.path import resample
+from skillgeo.geodesics.path import resample
 from skillgeo.manifold.model import TangentModel
 
 __all__ = ["detour_path", "detour_vertices", "segment_clearances", "segment_distances"]

@@ -1,8 +1,8 @@
 """Geodesics on learnt manifolds: unconstrained (II-B), constrained (II-C, Algorithm 1), reaching."""
 
-from skillgeo.geodesic.constrained import ConstrainedResult, clearance, constrained_geodesic
-from skillgeo.geodesic.geodesic import GeodesicResult, geodesic
-from skillgeo.geodesic.reach import ProjectResult, ReachResult, project, reach
+from skillgeo.geodesics.constrained import ConstrainedResult, clearance, constrained_geodesic
+from skillgeo.geodesics.unconstrained import GeodesicResult, geodesic
+from skillgeo.geodesics.reaching import ProjectResult, ReachResult, project, reach
 
 __all__ = [
     "ConstrainedResult",

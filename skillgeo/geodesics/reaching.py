@@ -27,8 +27,8 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesic.path import safe_norm
-from skillgeo.manifold.model import TangentModel, _tangent_basis
+from skillgeo.geodesics.path import safe_norm
+from skillgeo.manifold.model import TangentModel, tangent_basis
 
 __all__ = ["ProjectResult", "ReachResult", "project", "reach", "REACH_STATUS"]
 
@@ -62,7 +62,7 @@ class ReachResult:
 
 
 def _tangent_move(model, p, v):
-    Q = _tangent_basis(model, p)
+    Q = tangent_basis(model, p)
     return Q @ (Q.T @ v)
 
 
@@ -100,7 +100,7 @@ def _reach_one(model, q_start, x_goal, fk: Callable, max_iter: int, tol, mu, max
         return fk(q) - x_goal
 
     def gn_dir(q):
-        Q = _tangent_basis(model, q)
+        Q = tangent_basis(model, q)
         r = residual(q)
         J = jax.jacfwd(residual)(q)
         Jt = J @ Q

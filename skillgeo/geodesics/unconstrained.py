@@ -42,7 +42,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesic.path import (
+from skillgeo.geodesics.path import (
     support_distance,
     err_manifold,
     clip_moves,
@@ -57,7 +57,7 @@ from skillgeo.geodesic.path import (
     stick_step,
     tangential,
 )
-from skillgeo.manifold.model import TangentModel, _tangent_basis
+from skillgeo.manifold.model import TangentModel, tangent_basis
 
 __all__ = ["GeodesicResult", "GeodesicOptions", "geodesic", "initial_path", "STATUS"]
 
@@ -109,7 +109,7 @@ def _walk_path(model: TangentModel, q0, q1, n_points: int, n_steps: int):
     h = safe_norm(q1 - q0) / (0.5 * n_steps)
 
     def direction(p):
-        Q = _tangent_basis(model, p)
+        Q = tangent_basis(model, p)
         v = Q @ (Q.T @ (q1 - p))
         return v / jnp.maximum(safe_norm(v), 1e-30)
 

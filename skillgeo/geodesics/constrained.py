@@ -22,7 +22,7 @@ each iteration does, for the interior points:
    gamma_c it pulls long stretches through the patch: measured on the cap, not
    the default).
 3. Stick: one preconditioned err_M step along the normal space (as in
-   `skillgeo.geodesic`), because tangent-space moves leave a curved manifold at
+   `skillgeo.geodesics`), because tangent-space moves leave a curved manifold at
    second order.  Not in Algorithm 1; without it the path drifts off the manifold.
 
 P_i is the learnt tangent projector at q_i.  The influence radius is
@@ -40,8 +40,8 @@ cases: Algorithm 1 alone cleared 17/20 and ran to its iteration cap, with this
 * Start (``detour=True``).  The forces are local: inside a patch wider than
   2 ell they cancel, and a patch centred on the path is a symmetric deadlock.
   When the geodesic does not keep r_inf from the obstacles, the start is the
-  shortest graph path around them (`skillgeo.geodesic.detour`), tightened by the
-  geodesic's own stick/shorten iterations (`skillgeo.geodesic`) in which any
+  shortest graph path around them (`skillgeo.geodesics.detour`), tightened by the
+  geodesic's own stick/shorten iterations (`skillgeo.geodesics`) in which any
   point that would bring one of its segments within r_inf of an obstacle point
   keeps its old position (a local rejection, `keep_segments_clear`), and an
   iteration that leaves the clearance is rejected.  A geodesic that already
@@ -67,7 +67,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesic.geodesic import (
+from skillgeo.geodesics.unconstrained import (
     GeodesicOptions,
     _geodesic_batch,
     _geodesic_one,
@@ -77,8 +77,8 @@ from skillgeo.geodesic.geodesic import (
     concrete_or_traced,
     in_dtype,
 )
-from skillgeo.geodesic.detour import detour_path, segment_clearances
-from skillgeo.geodesic.path import (
+from skillgeo.geodesics.detour import detour_path, segment_clearances
+from skillgeo.geodesics.path import (
     err_manifold,
     frames,
     inv_laplacian,
@@ -438,7 +438,7 @@ def constrained_geodesic(
       gamma, gamma_smooth, eta_stick: step sizes of the force, curvature and
         stick updates.  smoothing / stick: switch those updates off.
       detour: start from the shortest graph path around the obstacles (see
-        `skillgeo.geodesic.detour`) when the geodesic does not keep the force
+        `skillgeo.geodesics.detour`) when the geodesic does not keep the force
         range from them; False: always start from the geodesic (the paper's).
       max_iter, tol: stop when no obstacle point is within the clearance and the
         largest point move <= tol * ell, or at max_iter.
