@@ -58,7 +58,7 @@ def test_smoothing_lowers_max_curvature(constrained_pair):
 
 
 def test_batch_with_masks_compiles_once(cap_model, patch_case):
-    from skillgeo.geodesics.constrained import _constrained_jit
+    from test_geodesic import compiles_during
 
     qs, qe, obs = patch_case
     m = 320
@@ -70,12 +70,16 @@ def test_batch_with_masks_compiles_once(cap_model, patch_case):
         M[b, :k] = True
     QS, QE = np.tile(qs, (B, 1)), np.tile(qe, (B, 1))
     r = sg.constrained_geodesic(cap_model, QS, QE, O, mask=M, max_iter=300)
-    n = _constrained_jit._cache_size()
     M2 = M.copy()
     M2[2, :] = False
     M2[2, :10] = True
-    r2 = sg.constrained_geodesic(cap_model, QS, QE, O, mask=M2, max_iter=300)
-    assert _constrained_jit._cache_size() == n
+    r2 = None
+
+    def second():
+        nonlocal r2
+        r2 = sg.constrained_geodesic(cap_model, QS, QE, O, mask=M2, max_iter=300, gamma=0.45)
+
+    assert compiles_during(second) == 0
     assert r.path.shape == (B, 32, 3) and r2.min_clearance.shape == (B,)
     # a masked-out obstacle point does not count: batch row 2 against only its 40 valid points
     single = sg.constrained_geodesic(cap_model, qs, qe, obs[:40], max_iter=300)
@@ -197,12 +201,13 @@ def test_reach_task_goal_and_project(cap_model):
     goals = jnp.array([[0.3, -0.4], [0.0, 0.5], [0.0, 1.0]])  # the last: the equator, 20 deg past the data
     rb = sg.reach(cap_model, q0, _cap_xy, goals, support=0.1)
     st = np.asarray(rb.status)
-    assert st[0] == 0 and st[1] == 0 and st[2] == 2  # "outside support", not silently kept
+    assert st[0] == 0 and st[1] == 0 and st[2] == sg.Status.OUTSIDE_SUPPORT  # not silently kept
     assert float(rb.support_distance[2]) > 0.2
     # project a point off the sphere back onto it: the nearest sphere point is q/|q|
     q = np.array([0.2, 0.1, 1.1])
     p = sg.project(cap_model, q)
     np.testing.assert_allclose(np.asarray(p.q), q / np.linalg.norm(q), atol=5e-3)
+    assert int(p.status) == sg.Status.SUCCESS and float(p.support_distance) <= float(cap_model.support)
     with pytest.raises(ValueError, match="x_goal"):
         sg.reach(cap_model, q0, _cap_xy, np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="q"):
@@ -213,8 +218,7 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     """The batched pipeline (every loop under `staged_while`, each start loop stepping only its
     paths) gives every path the iterations of its own single-path run: detoured, clear,
     force-bent and infeasible cases mixed in one batch."""
-    from skillgeo.geodesics.constrained import ConstrainedOptions, _constrained_batch, _constrained_one
-    from skillgeo.geodesics.unconstrained import GeodesicOptions
+    from skillgeo.geodesics import Algorithm1, ConstrainedGeodesic, constrained_path, constrained_paths
 
     qs, qe, obs = patch_case
     rng = np.random.default_rng(5)
@@ -227,14 +231,13 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     M[1, 40:] = False  # a smaller patch
     O[2] += 0.3 * np.array([0.0, 1.0, 0.0])  # off the path: within force range or clear
     O[3, :] = QS[3]  # infeasible: the start inside the clearance
-    opts = ConstrainedOptions(geodesic=GeodesicOptions(n_points=24), max_iter=300)
-    params = np.asarray([0.0, 0.1, 0.5, 0.2, 0.5, 1e-6, 1e-6, 0.5, 0.5])
+    method = ConstrainedGeodesic(algorithm1=Algorithm1(max_iter=300), n_points=24)
     B = len(QS)
-    batch = _constrained_batch(cap_model, jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M), opts,
-                               jnp.asarray(params), stages=(B, 5, 2))
+    batch = constrained_paths(cap_model, jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M), method,
+                              sizes=(B, 5, 2))
     assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
-    assert int(batch.status[3]) == 3
-    single = jax.jit(lambda *a: _constrained_one(cap_model, *a, opts, jnp.asarray(params)))
+    assert int(batch.status[3]) == sg.Status.ENDPOINT_IN_CLEARANCE
+    single = jax.jit(lambda *a: constrained_path(cap_model, *a, method))
     for i in range(B):
         one = single(jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]))
         for f in ("iterations", "status", "detour", "constraint_ok"):

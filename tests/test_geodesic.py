@@ -1,6 +1,5 @@
 """Geodesics against analytic geometry: great circles on a cap, the unrolled swiss roll."""
 
-import importlib
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,14 +72,25 @@ def test_swiss_roll_unrolled_distance(roll_model):
     assert off.max() <= 0.1  # 1% of the roll's scale
 
 
-def test_second_call_does_not_recompile(cap_model, cap_pairs):
-    from skillgeo.geodesics.unconstrained import _geodesic_jit
+def compiles_during(fn) -> int:
+    """How many XLA compilations fn() triggers (jax.monitoring's backend-compile events)."""
+    n = [0]
 
+    def listener(event, duration, **kw):
+        n[0] += event == "/jax/core/compile/backend_compile_duration"
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        fn()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    return n[0]
+
+
+def test_second_call_does_not_recompile(cap_model, cap_pairs):
     P, Q = cap_pairs
-    sg.geodesic(cap_model, P[0], Q[0])
-    n = _geodesic_jit._cache_size()
-    sg.geodesic(cap_model, P[1], Q[1])
-    assert _geodesic_jit._cache_size() == n
+    assert compiles_during(lambda: sg.geodesic(cap_model, P[0], Q[0], tol=2e-6)) >= 1  # the counter counts
+    assert compiles_during(lambda: sg.geodesic(cap_model, P[1], Q[1], tol=3e-6, eta_stick=0.4)) == 0
 
 
 def test_bad_input(cap_model):
@@ -96,12 +106,12 @@ def test_bad_input(cap_model):
 
 
 def test_nan_inside_jit_is_a_status(cap_model):
-    from skillgeo.geodesics.unconstrained import GeodesicOptions, _geodesic_jit
+    from skillgeo.geodesics import geodesic_paths
 
     q = jnp.array([[0.0, 0.0, 1.0], [jnp.nan, 0.0, 1.0]])
     qe = jnp.array([[0.3, 0.0, 0.95], [0.3, 0.0, 0.95]])
-    r = _geodesic_jit(cap_model, q, qe, GeodesicOptions(), 1e-6, 0.5, 0.5)
-    assert int(r.status[1]) == 2 and int(r.status[0]) != 2
+    r = jax.jit(lambda a, b: geodesic_paths(cap_model, a, b))(q, qe)  # the kernel under a user's jit
+    assert int(r.status[1]) == sg.Status.NON_FINITE and int(r.status[0]) != sg.Status.NON_FINITE
 
 
 def test_gradient_of_length_wrt_end_matches_finite_differences(cap_model):
@@ -137,13 +147,12 @@ def test_inv_laplacian_closed_form_equals_numpy_inverse(n):
 def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
     """The batched geodesic's staged loop (the slow tail handed on to ever smaller gathered
     subsets) takes, for every path, exactly the iterations of that path's own loop."""
-    import importlib
+    
+    from skillgeo.geodesics import StickShorten, geodesic_path, geodesic_paths
 
-    G = importlib.import_module("skillgeo.geodesics.unconstrained")
     P, Q = (jnp.asarray(a) for a in cap_pairs)
-    opts = G.GeodesicOptions(n_points=32)
-    staged = G._geodesic_batch(cap_model, P, Q, opts, 1e-6, 0.5, 0.5, stages=(40, 8, 2))
-    single = jax.jit(lambda a, b: G._geodesic_one(cap_model, a, b, opts, 1e-6, 0.5, 0.5))
+    staged = geodesic_paths(cap_model, P, Q, StickShorten(), n_points=32, sizes=(40, 8, 2))
+    single = jax.jit(lambda a, b: geodesic_path(cap_model, a, b, StickShorten(), n_points=32))
     for i in range(len(P)):
         one = single(P[i], Q[i])
         assert int(staged.iterations[i]) == int(one.iterations)
@@ -155,7 +164,7 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
 @settings(max_examples=12, deadline=None)
 @given(st.lists(st.integers(0, 40), min_size=1, max_size=24), st.data())
 def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
-    from skillgeo.geodesics.path import staged_while
+    from skillgeo.geodesics.driver import staged_while
 
     B = len(targets)
     sizes = [B]
@@ -173,7 +182,7 @@ def test_staged_while_steps_each_instance_to_its_own_stop(targets, data):
 
 @pytest.mark.parametrize("k", [1, 3])
 def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch):
-    pathmod = importlib.import_module("skillgeo.geodesics.path")  # skillgeo.geodesics is also a function
+    from skillgeo.geodesics import driver as pathmod
 
     step = lambda s: (s[0] + 1, s[1] * 1.5)  # noqa: E731
     done = lambda s: s[0] >= 7  # noqa: E731
@@ -185,7 +194,7 @@ def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch
 
 
 def test_staged_while_rejects_bad_sizes():
-    from skillgeo.geodesics.path import staged_while
+    from skillgeo.geodesics.driver import staged_while
 
     with pytest.raises(ValueError, match="sizes"):
         staged_while(lambda s: s + 1, lambda s: s > 3, jnp.zeros(8), (4, 2))

@@ -7,7 +7,6 @@ on the lowered program: each `dot_general` must carry precision HIGHEST.
 
 from __future__ import annotations
 
-import importlib
 import re
 
 import jax
@@ -15,11 +14,10 @@ import numpy as np
 import pytest
 
 import skillgeo as sg
-# `skillgeo.geodesics.unconstrained` etc. are also the names of functions: import the modules by path
-geodesic_mod, constrained_mod, reach_mod, fit_mod = (
-    importlib.import_module(f"skillgeo.{m}")
-    for m in ("geodesic.geodesic", "geodesic.constrained", "geodesic.reach", "manifold.fit")
-)
+from skillgeo.geodesics import constrained as constrained_mod
+from skillgeo.geodesics import reaching as reach_mod
+from skillgeo.geodesics import unconstrained as geodesic_mod
+from skillgeo.manifold import lsml as fit_mod
 
 
 def _spy(monkeypatch, module, name):
@@ -67,16 +65,17 @@ def test_geodesic_constrained_project_products_are_highest(cap_model, monkeypatc
         _assert_highest(original, seen)
 
 
-@pytest.mark.parametrize("public", ["tangent", "projector"])
-def test_model_functions_are_highest(cap_model, public):
-    fn = getattr(sg, public)
+@pytest.mark.parametrize("public", ["tangent", "tangent_basis", "projector"])
+def test_model_kernels_are_highest_under_a_users_jit(cap_model, public):
+    """The un-jitted kernels ask for full precision themselves, also inside a plain `jax.jit`."""
+    fn = jax.jit(getattr(sg, public))
     precisions = _dot_precisions(fn.lower(cap_model, np.array([0.1, 0.2, 0.97])).as_text())
     assert precisions and all(p == "HIGHEST,HIGHEST" for p in precisions), precisions
 
 
 def test_fit_products_are_highest(cap_data, monkeypatch):
     X, _ = cap_data
-    original, seen = _spy(monkeypatch, fit_mod, "_als_restarts")
+    original, seen = _spy(monkeypatch, fit_mod, "als_restarts")
     sg.fit(X[:120], sg.neighborhood_graph(X[:120]), 2, 6, key=jax.random.key(0), restarts=2,
            options=sg.FitOptions(max_iter=3))
     _assert_highest(original, seen)

@@ -1,18 +1,17 @@
 """Finding on-manifold poses: projection of a nearby point, and task-space goals.
 
-The paper assumes both endpoints of a path already lie on the manifold and
-names locating them as future work (section III-D).  Both operations here move
-*along* the learnt tangent field, so the result stays on the manifold through
-the sample they start from:
+The paper assumes both endpoints of a path already lie on the manifold and names locating them as
+future work (section III-D).  Both solvers here move *along* the learnt tangent field, so the
+result stays on the manifold through the sample they start from:
 
-* `project(model, q)`: start at the training sample nearest q and integrate
-  dp/dt = P(p) (q - p) (midpoint rule, step alpha); the fixed point is the foot
-  of the perpendicular from q, (q - p) orthogonal to T_p.
-* `reach(model, q_start, fk, x_goal)`: damped Gauss-Newton on
-  1/2 ||fk(q) - x_goal||^2 in tangent coordinates: with Q the orthonormal
-  tangent basis and Jt = J(q) Q,  q <- q + Q (Jt^T Jt + mu I)^{-1} Jt^T (x_goal - fk(q)),
-  each step clipped to `max_step` (midpoint rule for the tangent frame).  A goal
-  whose solution leaves the data's support is flagged, not silently extrapolated.
+* `Project` (`project(model, q)`): start at the training sample nearest q and integrate
+  dp/dt = P(p) (q - p) (midpoint rule, step alpha, n_steps steps); the fixed point is the foot of
+  the perpendicular from q, (q - p) orthogonal to T_p.
+* `Reach` (`reach(model, q_start, fk, x_goal)`): damped Gauss-Newton on 1/2 ||fk(q) - x_goal||^2 in
+  tangent coordinates: with Q the orthonormal tangent basis and Jt = J(q) Q,
+  q <- q + Q (Jt^T Jt + mu I)^{-1} Jt^T (x_goal - fk(q)), each step clipped to `max_step` (midpoint
+  rule for the tangent frame).  A goal whose solution leaves the data's support is flagged
+  (`Status.OUTSIDE_SUPPORT`), not silently extrapolated.
 """
 
 from __future__ import annotations
@@ -27,20 +26,93 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
+from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.path import safe_norm
 from skillgeo.manifold.model import TangentModel, tangent_basis
+from skillgeo.status import Status
 
-__all__ = ["ProjectResult", "ReachResult", "project", "reach", "REACH_STATUS"]
+__all__ = ["Project", "ProjectResult", "Reach", "ReachResult", "ReachState", "project", "project_point", "reach",
+           "reach_pose", "nearest_sample_distance"]
 
-REACH_STATUS = {0: "reached", 1: "max_iter", 2: "outside support", 3: "non-finite"}
+
+def nearest_sample_distance(model: TangentModel, q: jax.Array) -> jax.Array:
+    """[] distance from q [D] to the nearest training sample."""
+    return jnp.sqrt(jnp.min(jnp.sum((model.samples - q) ** 2, axis=1)))
 
 
-class ProjectResult(NamedTuple):
-    """q [D] on-manifold point; distance [] ||q_in - q||; start [] index of the seed sample."""
+def _tangent_move(model, p, v):
+    Q = tangent_basis(model, p)
+    return Q @ (Q.T @ v)
+
+
+@partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["q", "distance", "start", "status", "support_distance"],
+    meta_fields=[],
+)
+@dataclasses.dataclass(frozen=True)
+class ProjectResult:
+    """q [D] on-manifold point; distance [] ||q_in - q||; start [] index of the seed sample;
+    status [] int32 (`skillgeo.Status`: NON_FINITE, OUTSIDE_SUPPORT when q is farther than the
+    model's support from every sample, else SUCCESS); support_distance [] q to the nearest sample."""
 
     q: jax.Array
     distance: jax.Array
     start: jax.Array
+    status: jax.Array
+    support_distance: jax.Array
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=["alpha"], meta_fields=["max_iter"])
+@dataclasses.dataclass(frozen=True)
+class Project:
+    """The projection flow (module docstring): step alpha (traced), max_iter steps (static).
+    y0 of `init`: the seed sample [D]; consts: the point q [D] to project."""
+
+    alpha: jax.Array | float = 0.5
+    max_iter: int = 60
+
+    def init(self, model, p0, q):
+        return p0, jnp.asarray(0)
+
+    def step(self, model, s, q):
+        p, it = s
+        k1 = _tangent_move(model, p, q - p)
+        mid = p + 0.5 * self.alpha * k1
+        return p + self.alpha * _tangent_move(model, mid, q - mid), it + 1
+
+    def terminate(self, model, s, q):
+        return s[1] >= self.max_iter
+
+    def finish(self, model, s, q, start=None) -> ProjectResult:
+        p = s[0]
+        sd = nearest_sample_distance(model, p)
+        finite = jnp.all(jnp.isfinite(p))
+        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(sd > model.support, Status.OUTSIDE_SUPPORT,
+                                                                 Status.SUCCESS))
+        return ProjectResult(p, safe_norm(q - p), start, status.astype(jnp.int32), sd)
+
+
+def project_point(model: TangentModel, q: jax.Array, solver: Project = Project()) -> ProjectResult:
+    """Project one point q [D] (un-jitted kernel; see `project`), seeded at its nearest sample."""
+    k = jnp.argmin(jnp.sum((model.samples - q) ** 2, axis=1))
+    s = solve(solver, model, model.samples[k], q, mode="scan")
+    return solver.finish(model, s, q, start=k)
+
+
+@partial(jit, static_argnames=())
+def _project_jit(model, q, solver):
+    if q.ndim == 2:
+        return jax.vmap(project_point, in_axes=(None, 0, None))(model, q, solver)
+    return project_point(model, q, solver)
+
+
+def project(model: TangentModel, q, *, n_steps: int = 60, alpha: float = 0.5) -> ProjectResult:
+    """Bring q [D] (or [B, D]) onto the learnt manifold, near where it is."""
+    qa = as_finite_array(q, "q")
+    if qa.ndim not in (1, 2) or qa.shape[-1] != model.ambient_dim:
+        raise ValueError(f"q: expected shape [{model.ambient_dim}] or [B, {model.ambient_dim}], got {qa.shape}")
+    return _project_jit(model, jnp.asarray(qa, model.theta.dtype), Project(alpha, int(n_steps)))
 
 
 @partial(
@@ -51,7 +123,7 @@ class ProjectResult(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class ReachResult:
     """q [D] final pose; x [T] fk(q); residual [] ||fk(q) - x_goal||; iterations [];
-    status [] (REACH_STATUS); support_distance [] distance from q to the nearest training sample."""
+    status [] int32 (`skillgeo.Status`); support_distance [] distance from q to the nearest training sample."""
 
     q: jax.Array
     x: jax.Array
@@ -61,85 +133,71 @@ class ReachResult:
     support_distance: jax.Array
 
 
-def _tangent_move(model, p, v):
-    Q = tangent_basis(model, p)
-    return Q @ (Q.T @ v)
+class ReachState(NamedTuple):
+    q: jax.Array  # [D]
+    it: jax.Array  # []
+    res: jax.Array  # [] ||fk(q) - x_goal||
 
 
-def _project_one(model, q, n_steps: int, alpha):
-    X = model.samples
-    k = jnp.argmin(jnp.sum((X - q) ** 2, axis=1))
+@partial(jax.tree_util.register_dataclass, data_fields=["tol", "damping", "max_step", "support"],
+         meta_fields=["fk", "max_iter"])
+@dataclasses.dataclass(frozen=True)
+class Reach:
+    """Damped Gauss-Newton in tangent coordinates (module docstring).  tol, damping (mu), max_step,
+    support: traced []; fk (a hashable JAX function q [D] -> x [T]) and max_iter: static.
+    y0 of `init`: q_start [D]; consts: x_goal [T]."""
 
-    def step(p, _):
-        k1 = _tangent_move(model, p, q - p)
-        mid = p + 0.5 * alpha * k1
-        return p + alpha * _tangent_move(model, mid, q - mid), None
+    fk: Callable
+    tol: jax.Array | float = 1e-6
+    damping: jax.Array | float = 1e-6
+    max_step: jax.Array | float = 0.1
+    support: jax.Array | float = 1.0
+    max_iter: int = 100
 
-    p, _ = jax.lax.scan(step, X[k], None, length=n_steps)
-    return ProjectResult(p, safe_norm(q - p), k)
+    def residual(self, q, x_goal):
+        return self.fk(q) - x_goal
 
-
-@partial(jit, static_argnames=("n_steps",))
-def _project_jit(model, q, n_steps, alpha):
-    fn = partial(_project_one, n_steps=n_steps, alpha=alpha)
-    return jax.vmap(fn, in_axes=(None, 0))(model, q) if q.ndim == 2 else fn(model, q)
-
-
-def project(model: TangentModel, q, *, n_steps: int = 60, alpha: float = 0.5) -> ProjectResult:
-    """Bring q [D] (or [B, D]) onto the learnt manifold, near where it is."""
-    qa = as_finite_array(q, "q")
-    if qa.ndim not in (1, 2) or qa.shape[-1] != model.ambient_dim:
-        raise ValueError(f"q: expected shape [{model.ambient_dim}] or [B, {model.ambient_dim}], got {qa.shape}")
-    return _project_jit(model, jnp.asarray(qa, model.theta.dtype), n_steps, alpha)
-
-
-
-
-def _reach_one(model, q_start, x_goal, fk: Callable, max_iter: int, tol, mu, max_step, support):
-    def residual(q):
-        return fk(q) - x_goal
-
-    def gn_dir(q):
+    def direction(self, model, q, x_goal):
+        """The clipped Gauss-Newton step [D] at q."""
         Q = tangent_basis(model, q)
-        r = residual(q)
-        J = jax.jacfwd(residual)(q)
+        r = self.residual(q, x_goal)
+        J = jax.jacfwd(self.residual)(q, x_goal)
         Jt = J @ Q
-        A = Jt.T @ Jt + mu * jnp.eye(Q.shape[1], dtype=q.dtype)
-        return Q @ jnp.linalg.solve(A, -Jt.T @ r)
-
-    def clip(v):
+        A = Jt.T @ Jt + self.damping * jnp.eye(Q.shape[1], dtype=q.dtype)
+        v = Q @ jnp.linalg.solve(A, -Jt.T @ r)
         n = safe_norm(v)
-        return v * jnp.minimum(1.0, max_step / jnp.maximum(n, 1e-30))
+        return v * jnp.minimum(1.0, self.max_step / jnp.maximum(n, 1e-30))
 
-    class S(NamedTuple):
-        q: jax.Array
-        it: jax.Array
-        res: jax.Array
+    def init(self, model, q_start, x_goal) -> ReachState:
+        return ReachState(q_start, jnp.asarray(0), safe_norm(self.residual(q_start, x_goal)))
 
-    def step(s):
-        v = clip(gn_dir(s.q))
-        v = clip(gn_dir(s.q + 0.5 * v))  # midpoint: frame taken halfway along the step
+    def step(self, model, s: ReachState, x_goal) -> ReachState:
+        v = self.direction(model, s.q, x_goal)
+        v = self.direction(model, s.q + 0.5 * v, x_goal)  # midpoint: frame taken halfway along the step
         q = s.q + v
-        return S(q, s.it + 1, safe_norm(residual(q)))
+        return ReachState(q, s.it + 1, safe_norm(self.residual(q, x_goal)))
 
-    def cond(s):
-        return (s.it < max_iter) & (s.res > tol) & jnp.isfinite(s.res)
+    def terminate(self, model, s: ReachState, x_goal):
+        return ~((s.it < self.max_iter) & (s.res > self.tol) & jnp.isfinite(s.res))
 
-    s = jax.lax.while_loop(cond, step, S(q_start, jnp.asarray(0), safe_norm(residual(q_start))))
-    sd = jnp.sqrt(jnp.min(jnp.sum((model.samples - s.q) ** 2, axis=1)))
-    status = jnp.where(
-        ~jnp.isfinite(s.res), 3, jnp.where(sd > support, 2, jnp.where(s.res <= tol, 0, 1))
-    )
-    return ReachResult(s.q, fk(s.q), s.res, s.it, status.astype(jnp.int32), sd)
+    def finish(self, model, s: ReachState, x_goal) -> ReachResult:
+        sd = nearest_sample_distance(model, s.q)
+        status = jnp.where(~jnp.isfinite(s.res), Status.NON_FINITE, jnp.where(
+            sd > self.support, Status.OUTSIDE_SUPPORT, jnp.where(s.res <= self.tol, Status.SUCCESS, Status.MAX_ITER)))
+        return ReachResult(s.q, self.fk(s.q), s.res, s.it, status.astype(jnp.int32), sd)
 
 
-@partial(jit, static_argnames=("fk", "max_iter"))
-def _reach_jit(model, q_start, x_goal, fk, max_iter, tol, mu, max_step, support):
-    fn = partial(_reach_one, fk=fk, max_iter=max_iter, tol=tol, mu=mu, max_step=max_step, support=support)
+def reach_pose(model: TangentModel, q_start: jax.Array, x_goal: jax.Array, solver: Reach) -> ReachResult:
+    """One reach q_start [D] -> fk(q) = x_goal [T] (un-jitted kernel; see `reach`)."""
+    return solver.finish(model, solve(solver, model, q_start, x_goal), x_goal)
+
+
+@jit
+def _reach_jit(model, q_start, x_goal, solver):
     if x_goal.ndim == 2:
         qs_axis = 0 if q_start.ndim == 2 else None
-        return jax.vmap(fn, in_axes=(None, qs_axis, 0))(model, q_start, x_goal)
-    return fn(model, q_start, x_goal)
+        return jax.vmap(reach_pose, in_axes=(None, qs_axis, 0, None))(model, q_start, x_goal, solver)
+    return reach_pose(model, q_start, x_goal, solver)
 
 
 def reach(
@@ -166,7 +224,7 @@ def reach(
       damping: Levenberg-Marquardt damping mu.
       max_step: largest move per iteration (default: the median training-edge length).
       support: distance to the nearest training sample beyond which the result is
-        flagged "outside support" (default: `model.support`).
+        flagged `Status.OUTSIDE_SUPPORT` (default: `model.support`).
     """
     D = model.ambient_dim
     qs = as_finite_array(q_start, "q_start")
@@ -178,11 +236,13 @@ def reach(
     if qs.ndim == 2 and (xg.ndim != 2 or xg.shape[0] != qs.shape[0]):
         raise ValueError(f"x_goal: expected [{qs.shape[0]}, T] to match q_start's batch, got {xg.shape}")
     dt = model.theta.dtype
+    solver = Reach(fk, jnp.asarray(tol, dt), jnp.asarray(damping, dt),
+                   jnp.asarray(default_max_step(model) if max_step is None else float(max_step), dt),
+                   jnp.asarray(float(model.support) if support is None else float(support), dt), int(max_iter))
+    return _reach_jit(model, jnp.asarray(qs, dt), jnp.asarray(xg, dt), solver)
+
+
+def default_max_step(model: TangentModel) -> float:
+    """The median training-edge length (host-side float): `reach`'s default largest move."""
     X, E = np.asarray(model.samples), np.asarray(model.edges)
-    el = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
-    max_step = float(np.median(el)) if max_step is None else float(max_step)
-    support = float(model.support) if support is None else float(support)
-    return _reach_jit(
-        model, jnp.asarray(qs, dt), jnp.asarray(xg, dt), fk, int(max_iter),
-        jnp.asarray(tol, dt), jnp.asarray(damping, dt), jnp.asarray(max_step, dt), jnp.asarray(support, dt),
-    )
+    return float(np.median(np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)))

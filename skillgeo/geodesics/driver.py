@@ -1,0 +1,188 @@
+"""The one loop driver of every skillgeo solver (diffrax/optax style).
+
+A solver is a small frozen dataclass pytree: numeric settings (tolerances, step sizes) are
+traced data fields, shape settings (iteration caps, switches) static meta fields.  It
+implements the protocol
+
+    init(model, y0, consts)            -> state      (one instance)
+    step(model, state, consts)         -> state
+    terminate(model, state, consts)    -> bool []     (True: stop stepping this instance)
+    finish(model, state, consts)       -> result      (a result pytree with a `status`)
+
+with `consts` the per-instance constants (obstacles, goals; None for none).  `solve` drives it
+in one of three modes:
+
+* ``"while"``: one instance, a `lax.while_loop` (the fast path);
+* ``"scan"``: one instance, a `lax.scan` of `solver.max_iter` steps whose body is skipped
+  once terminated, so reverse-mode differentiation works (``differentiable=True``);
+* ``"staged"``: a batch ([B, ...] y0 and consts), `staged_while`: the unfinished instances are
+  handed on to smaller gathered batches, so a batch pays about its mean trip count, not its
+  slowest instance's.  Every instance takes exactly the steps of its own ``"while"`` loop.
+
+`trip` packs k guarded steps into one while-loop trip (`STEPS_PER_TRIP`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
+           "MODES"]
+
+MODES = ("while", "scan", "staged")
+
+
+class Solver(Protocol):
+    """The protocol every skillgeo solver implements (see the module docstring)."""
+
+    max_iter: int
+
+    def init(self, model, y0, consts) -> Any: ...
+
+    def step(self, model, state, consts) -> Any: ...
+
+    def terminate(self, model, state, consts) -> jax.Array: ...
+
+    def finish(self, model, state, consts) -> Any: ...
+
+
+def solve(solver: Solver, model, y0, consts=None, *, mode: str = "while", sizes=None, active=None,
+          steps_per_trip: int | None = None):
+    """Run `solver` from y0 and return its final state (call `solver.finish` for the result).
+
+    Args:
+      solver: a `Solver`.  model: the fitted model (or any pytree the solver reads; not batched).
+      y0: the solver's start (e.g. an initial path [n, D]); [B, ...] in mode "staged".
+      consts: per-instance constants (a pytree, [B, ...] leaves in mode "staged") or None.
+      mode: "while", "scan" (differentiable, `solver.max_iter` steps) or "staged" (a batch).
+      sizes, active, steps_per_trip: mode "staged" only (see `staged_while`); active [B] bool.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
+    if mode == "staged":
+        state = jax.vmap(lambda y, c: solver.init(model, y, c))(y0, consts)
+        return staged_while(lambda s, c=None: solver.step(model, s, c), lambda s, c=None: solver.terminate(model, s, c),
+                            state, sizes, consts=consts, active=active, steps_per_trip=steps_per_trip)
+    state = solver.init(model, y0, consts)
+    return iterate(lambda s: solver.step(model, s, consts), lambda s: solver.terminate(model, s, consts), state,
+                   solver.max_iter, mode == "scan", steps_per_trip=steps_per_trip)
+
+
+def iterate(step, done, state, max_iter: int, differentiable: bool, steps_per_trip: int | None = None):
+    """Run `state = step(state)` until `done(state)` or `max_iter` steps.
+
+    A `lax.while_loop` for speed, or (differentiable=True) a `lax.scan` over
+    max_iter steps whose body is skipped once done, so that reverse-mode
+    differentiation works.
+    """
+    if not differentiable:
+        return jax.lax.while_loop(lambda s: ~done(s), trip(step, done, steps_per_trip), state)
+
+    def body(s, _):
+        return jax.lax.cond(done(s), lambda x: x, step, s), None
+
+    return jax.lax.scan(body, state, None, length=max_iter)[0]
+
+
+# loop steps per while-loop trip (per check of the loop predicate), per backend: XLA:GPU reads the
+# predicate back to the host after every trip, so k guarded steps per trip cut those round trips
+# k-fold at the price of at most k - 1 masked (no-op) steps per instance and k copies of the body
+STEPS_PER_TRIP = {"gpu": 1, "cpu": 1}
+
+
+def _backend() -> str:
+    return "cpu" if jax.default_backend() == "cpu" else "gpu"
+
+
+def _where_done(fin, old, new):
+    """Per instance: old where fin [B] (or a scalar) is True, else new (pytrees alike)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(fin.reshape(fin.shape + (1,) * (a.ndim - fin.ndim)), a, b),
+                                  old, new)
+
+
+def trip(step, done=None, k: int | None = None):
+    """One while-loop trip of k steps (default `STEPS_PER_TRIP`), each a no-op once done(state)
+    (the loop's own predicate), so the iterates are exactly those of one step per trip.
+    done=None: step masks finished instances itself and is simply repeated."""
+    k = STEPS_PER_TRIP[_backend()] if k is None else int(k)
+    if k < 1:
+        raise ValueError(f"k: expected at least one step per trip, got {k}")
+    if k == 1:
+        return step
+
+    def body(s):
+        for _ in range(k):
+            s = step(s) if done is None else _where_done(done(s), s, step(s))
+        return s
+
+    return body
+
+
+# each stage of `staged_while` keeps at most 1/shrink of the previous one's instances, and no
+# stage is smaller than `smallest`: on a GPU a loop trip over fewer than ~100 paths costs the
+# same launch latency as over 100, on a CPU the cost is per instance (each stage is one more copy
+# of the loop body to compile: fewer, coarser stages keep the first call short)
+STAGES = {"gpu": (8, 128), "cpu": (8, 8)}
+
+
+def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = None) -> tuple[int, ...]:
+    """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest
+    (defaults per backend: `STAGES`)."""
+    d_shrink, d_small = STAGES[_backend()]
+    shrink, smallest = shrink or d_shrink, smallest or d_small
+    sizes = [batch]
+    while sizes[-1] // shrink >= smallest:
+        sizes.append(sizes[-1] // shrink)
+    return tuple(sizes)
+
+
+def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None,
+                 steps_per_trip: int | None = None):
+    """A batched `lax.while_loop` that stops paying for the finished instances.
+
+    step, done: act on one instance (as for `iterate`), as step(s) / done(s), or as
+    step(s, c) / done(s, c) when per-instance constants `consts` are given; state (and
+    consts): batched along a leading axis [B, ...].  active: optional [B] bool, False for
+    instances that are not to be stepped at all (they come back unchanged).
+
+    A vmapped while loop runs every instance until the batch's *slowest* is done (the
+    finished ones masked, not skipped), so a batch costs max_b(iterations_b) trips of the
+    whole batch.  Here stage k runs a while loop over a gathered subset of sizes[k]
+    instances (the unfinished ones first) until at most sizes[k+1] of them are
+    unfinished, then hands those on; the last stage runs until all are done.  Cost
+    ~ sum_k sizes[k] * (trips of stage k): for thousands of paths with a tail of slow
+    ones, about the mean trip count instead of the maximum.
+
+    Every instance takes exactly the steps it takes in `iterate` (a finished instance is
+    never stepped again), so the results are those of the plain vmapped loop.  sizes:
+    static stage capacities, sizes[0] == B (default `stage_sizes(B)`).  steps_per_trip:
+    masked steps per loop trip (default `STEPS_PER_TRIP`); a stage may then hand on fewer
+    than sizes[k+1] instances, never other iterates.
+    """
+    batch = jax.tree_util.tree_leaves(state)[0].shape[0]
+    sizes = stage_sizes(batch) if sizes is None else tuple(sizes)
+    if sizes[0] != batch or any(b > a for a, b in zip(sizes, sizes[1:])):
+        raise ValueError(f"sizes: expected non-increasing stage sizes starting at the batch {batch}, got {sizes}")
+    if active is None:
+        active = jnp.ones((batch,), bool)
+    one_step = (lambda sc: (step(sc[0], sc[1][0]), sc[1])) if consts is not None else (lambda sc: (step(sc[0]), sc[1]))
+    one_done = (lambda sc: done(sc[0], sc[1][0]) | ~sc[1][1]) if consts is not None else (lambda sc: done(sc[0]) | ~sc[1][1])
+    vstep, vdone = jax.vmap(one_step), jax.vmap(one_done)
+
+    def masked_step(sub):
+        return _where_done(vdone(sub), sub, vstep(sub))
+
+    full = (state, (consts, active))
+    idx = jnp.arange(batch)
+    for k, cap in enumerate(sizes):
+        hand_on = sizes[k + 1] if k + 1 < len(sizes) else 0
+        sub = jax.tree_util.tree_map(lambda x: x[idx], full) if k else full
+        sub = jax.lax.while_loop(lambda s: jnp.sum(~vdone(s)) > hand_on, trip(masked_step, None, steps_per_trip), sub)
+        full = jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), full, sub) if k else sub
+        if hand_on:
+            # the unfinished first (a stable sort of the done flags), then fill up with finished ones
+            idx = idx[jnp.argsort(vdone(sub), stable=True)[:hand_on]]
+    return full[0]
