@@ -24,10 +24,87 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+import dataclasses
+from functools import partial
+from typing import NamedTuple
+
+from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.path import resample
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["detour_path", "detour_vertices", "segment_clearances", "segment_distances"]
+__all__ = ["BellmanFord", "WalkBack", "RelaxGraph", "detour_path", "detour_vertices", "segment_clearances",
+           "segment_distances"]
+
+
+class RelaxGraph(NamedTuple):
+    """Directed edges src [2E] -> dst [2E] with weights w [2E] (inf: blocked), and the target vertex t []."""
+
+    src: jax.Array
+    dst: jax.Array
+    w: jax.Array
+    t: jax.Array
+
+
+class BellmanFordState(NamedTuple):
+    dist: jax.Array  # [N] shortest distances found so far
+    improved: jax.Array  # [] the last relaxation improved a vertex nearer than the target
+    it: jax.Array  # []
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=["max_iter"])
+@dataclasses.dataclass(frozen=True)
+class BellmanFord:
+    """Shortest distances by Bellman-Ford relaxation over an edge list (``segment_min``).
+
+    y0: initial distances [N] (0 at the source, inf elsewhere); consts: a `RelaxGraph`.  It stops
+    once no distance below dist[t] improves: with positive weights nothing longer can shorten the
+    path to t, and every vertex on it is then final (so are their predecessors); at most max_iter
+    (= N) relaxations."""
+
+    max_iter: int
+
+    def init(self, model, dist0, g: RelaxGraph):
+        return BellmanFordState(dist0, jnp.asarray(True), 0)
+
+    def step(self, model, s: BellmanFordState, g: RelaxGraph):
+        new = jnp.minimum(s.dist, jax.ops.segment_min(s.dist[g.src] + g.w, g.dst, num_segments=s.dist.shape[0]))
+        return BellmanFordState(new, jnp.any((new < s.dist) & (new < new[g.t])), s.it + 1)
+
+    def terminate(self, model, s: BellmanFordState, g: RelaxGraph):
+        return ~(s.improved & (s.it < self.max_iter))
+
+    def finish(self, model, s: BellmanFordState, g: RelaxGraph):
+        return s.dist
+
+
+class WalkBackState(NamedTuple):
+    v: jax.Array  # [] the current vertex
+    k: jax.Array  # [] the next buffer slot (filled from the back)
+    buf: jax.Array  # [N] the path's vertices, front-padded with the source
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=["max_iter"])
+@dataclasses.dataclass(frozen=True)
+class WalkBack:
+    """The path t -> s walked back through predecessors into the tail of a buffer of N vertices
+    pre-filled with s (as many steps as the path has hops, not N).  y0: t; consts: (pred [N], s)."""
+
+    max_iter: int
+
+    def init(self, model, t, consts):
+        pred, s = consts
+        return WalkBackState(t, jnp.asarray(self.max_iter - 1, pred.dtype), jnp.full((self.max_iter,), s, dtype=pred.dtype))
+
+    def step(self, model, st: WalkBackState, consts):
+        pred, _ = consts
+        return WalkBackState(pred[st.v], st.k - 1, st.buf.at[st.k].set(st.v))
+
+    def terminate(self, model, st: WalkBackState, consts):
+        _, s = consts
+        return ~((st.v != s) & (st.v >= 0) & (st.k >= 0))
+
+    def finish(self, model, st: WalkBackState, consts):
+        return st.buf
 
 
 def segment_distances(a: jax.Array, b: jax.Array, obstacles: jax.Array) -> jax.Array:
@@ -83,37 +160,15 @@ def detour_vertices(model: TangentModel, q0, q1, obstacles, mask, radius):
         return jnp.argmin(jnp.where(node_ok, d, far))
 
     s, t = nearest_free(q0), nearest_free(q1)
-    dist0 = jnp.full((N,), far).at[s].set(0.0)
-
-    def relax(dist):
-        return jnp.minimum(dist, jax.ops.segment_min(dist[src] + w, dst, num_segments=N))
-
-    # Stop once no distance below dist[t] improves: with positive weights nothing longer can
-    # shorten the path to t, and every vertex on it is then final (so are their predecessors).
-    def body(c):
-        dist, _, it = c
-        new = relax(dist)
-        return new, jnp.any((new < dist) & (new < new[t])), it + 1
-
-    dist, _, _ = jax.lax.while_loop(lambda c: c[1] & (c[2] < N), body, (dist0, jnp.asarray(True), 0))
+    graph = RelaxGraph(src, dst, w, t)
+    dist = solve(BellmanFord(max_iter=N), None, jnp.full((N,), far).at[s].set(0.0), graph).dist
     found = jnp.isfinite(dist[t]) & node_ok[s] & node_ok[t]
 
     # predecessor of v: the source of an incoming edge that attains dist[v]
     cand = dist[src] + w
     tight = (cand <= dist[dst]) & jnp.isfinite(cand)
     pred = jax.ops.segment_max(jnp.where(tight, src, -1), dst, num_segments=N)
-
-    # walk back t -> s into the tail of a buffer pre-filled with s (a while_loop: as many
-    # steps as the path has hops, not N)
-    def walk(c):
-        v, k, buf = c
-        return pred[v], k - 1, buf.at[k].set(v)
-
-    def more(c):
-        v, k, _ = c
-        return (v != s) & (v >= 0) & (k >= 0)
-
-    _, _, verts = jax.lax.while_loop(more, walk, (t.astype(pred.dtype), jnp.asarray(N - 1, pred.dtype), jnp.full((N,), s, dtype=pred.dtype)))
+    verts = solve(WalkBack(max_iter=N), None, t.astype(pred.dtype), (pred, s.astype(pred.dtype))).buf
     return verts, dist[t], found
 
 
