@@ -28,6 +28,7 @@ class Status(enum.IntEnum):
     ENDPOINT_IN_CLEARANCE = 3
     OUTSIDE_SUPPORT = 4
     FELL = 5
+    STALLED = 6
 
     @property
     def message(self) -> str:
@@ -41,6 +42,7 @@ _MESSAGES = {
     Status.ENDPOINT_IN_CLEARANCE: "an endpoint lies inside the obstacle clearance: the problem is infeasible",
     Status.OUTSIDE_SUPPORT: "the result lies farther from every training sample than the model's support",
     Status.FELL: "the simulated robot fell (torso too low or tilted)",
+    Status.STALLED: "the safeguard shrank the step to nothing before the stopping test held (a stalled, unconverged path)",
 }
 
 

@@ -73,11 +73,12 @@ def test_swiss_roll_unrolled_distance(roll_model):
 
 
 def compiles_during(fn) -> int:
-    """How many XLA compilations fn() triggers (jax.monitoring's backend-compile events)."""
+    """How many programs fn() traces for compilation (jax.monitoring's trace events; a persistent
+    compilation cache hit still traces, so this counts what a fresh process would compile)."""
     n = [0]
 
     def listener(event, duration, **kw):
-        n[0] += event == "/jax/core/compile/backend_compile_duration"
+        n[0] += event == "/jax/core/compile/jaxpr_trace_duration"
 
     jax.monitoring.register_event_duration_secs_listener(listener)
     try:
@@ -89,8 +90,8 @@ def compiles_during(fn) -> int:
 
 def test_second_call_does_not_recompile(cap_model, cap_pairs):
     P, Q = cap_pairs
-    assert compiles_during(lambda: sg.geodesic(cap_model, P[0], Q[0], tol=2e-6)) >= 1  # the counter counts
-    assert compiles_during(lambda: sg.geodesic(cap_model, P[1], Q[1], tol=3e-6, eta_stick=0.4)) == 0
+    assert compiles_during(lambda: sg.geodesic(cap_model, P[0], Q[0], n_points=27)) >= 1  # the counter counts
+    assert compiles_during(lambda: sg.geodesic(cap_model, P[1], Q[1], n_points=27, tol=3e-6, eta_stick=0.4)) == 0
 
 
 def test_bad_input(cap_model):

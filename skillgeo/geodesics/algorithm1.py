@@ -62,7 +62,7 @@ class PathConstraints(NamedTuple):
     obstacles [m, D]; mask [m] validity; ell [] rest length (the geodesic's point spacing);
     clear_r [] required clearance; r_inf [] force range (1 + skin) clear_r; infeasible [] an
     endpoint lies inside the clearance; detour [] the start is the graph detour;
-    geodesic_length [] of the unconstrained geodesic."""
+    geodesic_length [] of the unconstrained geodesic; outside [] an endpoint lies outside the data's support."""
 
     obstacles: jax.Array
     mask: jax.Array
@@ -72,6 +72,7 @@ class PathConstraints(NamedTuple):
     infeasible: jax.Array
     detour: jax.Array
     geodesic_length: jax.Array
+    outside: jax.Array
 
 
 class Algorithm1State(NamedTuple):
@@ -97,7 +98,9 @@ class Algorithm1State(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class ConstrainedResult:
     """path [n, D]; length []; converged [] (stopping rule met); iterations [];
-    status [] int32 (`skillgeo.Status`); min_clearance [] smallest distance from the path's
+    status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping rule held with the path
+    clear and finite and both endpoints inside the data's support; ENDPOINT_IN_CLEARANCE,
+    OUTSIDE_SUPPORT, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
     unconstrained geodesic (to moves <= 1e-4 of its length; its length within ~1e-4 of the fully
@@ -226,25 +229,27 @@ class Algorithm1:
         return Algorithm1State(p, s.it + 1, moved, cl, clear, scale, L, stall, conv)
 
     def terminate(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> jax.Array:
-        return s.converged | (s.it >= self.max_iter) | (s.scale < MIN_SCALE) | c.infeasible
+        return s.converged | (s.it >= self.max_iter) | (s.scale < MIN_SCALE) | c.infeasible | c.outside
 
     def finish(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> ConstrainedResult:
         cl = clearance_of(s.path, c)
         ok = cl >= c.clear_r * (1.0 - 1e-9)
-        finite = jnp.all(jnp.isfinite(s.path))
-        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(
-            c.infeasible, Status.ENDPOINT_IN_CLEARANCE, jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER)))
+        err = err_manifold(model, s.path)
+        finite = jnp.all(jnp.isfinite(s.path)) & jnp.isfinite(err) & jnp.isfinite(cl)
+        status = jnp.where(c.infeasible, Status.ENDPOINT_IN_CLEARANCE, jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER))
+        status = jnp.where(c.outside, Status.OUTSIDE_SUPPORT, status)
+        status = jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)
         return ConstrainedResult(
             path=s.path,
             length=path_length(s.path),
-            converged=s.converged & finite,
+            converged=status == Status.SUCCESS,
             iterations=s.it,
-            status=status.astype(jnp.int32),
+            status=status,
             min_clearance=cl,
             constraint_ok=ok & finite,
             clearance_radius=c.clear_r,
             geodesic_length=c.geodesic_length,
             max_curvature=jnp.max(safe_norm(curvature(s.path, c.ell))),
-            err_manifold=err_manifold(model, s.path),
+            err_manifold=err,
             detour=c.detour,
         )

@@ -43,15 +43,17 @@ from skillgeo.geodesics.algorithm1 import (
 from skillgeo.geodesics.detour import detour_path, segment_clearances
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.initial import INITS
-from skillgeo.geodesics.inputs import check_choice, check_endpoints, concrete_or_traced, in_dtype
+from skillgeo.geodesics.inputs import (
+    check_choice, check_count, check_endpoints, check_number, check_real, concrete_or_traced, guard_reverse_mode, in_dtype,
+)
 from skillgeo.geodesics.path import safe_norm
-from skillgeo.geodesics.stick_shorten import StickShorten
+from skillgeo.geodesics.stick_shorten import StickShorten, endpoints_outside
 from skillgeo.geodesics.unconstrained import geodesic_path, geodesic_paths, stick_shorten_solver
 from skillgeo.manifold.model import TangentModel
 
 __all__ = ["ConstrainedResult", "ConstrainedGeodesic", "ClearStickShorten", "constrained_geodesic",
            "constrained_path", "constrained_paths", "clearance", "keep_segments_clear", "path_constraints",
-           "COARSE_TOL", "TIGHTEN_TOL"]
+           "COARSE_TOL", "TIGHTEN_TOL", "MIN_CLEARANCE"]
 
 # the detour's tightening stops at moves <= this * length: Algorithm 1 polishes the path next
 # (1e-3 against 1e-6: the same lengths and clearances on 2 x 256 bench cases, 21 -> ~8 iterations)
@@ -59,6 +61,8 @@ TIGHTEN_TOL = 1e-3
 # the geodesic decides ell and whether a detour is needed at moves <= this * length (its length
 # is then within ~4e-5 of the converged one on the bench pair); a kept geodesic start is polished
 COARSE_TOL = 1e-4
+# the default clearance (2 ell) is at least this fraction of the model's support
+MIN_CLEARANCE = 1e-3
 
 
 def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
@@ -117,15 +121,19 @@ class ConstrainedGeodesic:
         return ClearStickShorten(jnp.maximum(g.tol, TIGHTEN_TOL), g.eta_stick, g.eta_length, g.max_iter)
 
 
-def path_constraints(method: ConstrainedGeodesic, geo_length, q_start, q_end, obstacles, mask) -> PathConstraints:
+def path_constraints(method: ConstrainedGeodesic, model: TangentModel, geo_length, q_start, q_end, obstacles,
+                     mask) -> PathConstraints:
     """The per-path constants fixed by the coarse geodesic of length geo_length []: ell, the
-    clearance (default 2 ell), r_inf, and whether an endpoint lies inside the clearance."""
+    clearance (default 2 ell, at least `MIN_CLEARANCE` x the model's support: a zero-length path
+    still has a positive clearance), r_inf, whether an endpoint lies inside the clearance, and
+    whether one lies outside the data's support."""
     ell = geo_length / (method.n_points - 1)
-    clear_r = jnp.where(method.clearance > 0, method.clearance, 2.0 * ell)
+    clear_r = jnp.where(method.clearance > 0, method.clearance, jnp.maximum(2.0 * ell, MIN_CLEARANCE * model.support))
     # an endpoint inside the clearance makes the problem infeasible: no iterations (ENDPOINT_IN_CLEARANCE)
     end_d = jnp.min(jnp.where(mask, jnp.minimum(safe_norm(obstacles - q_start), safe_norm(obstacles - q_end)), jnp.inf))
+    outside = endpoints_outside(model, jnp.stack([q_start, q_end]))
     return PathConstraints(obstacles, mask, ell, clear_r, (1.0 + method.skin) * clear_r, end_d < clear_r,
-                           jnp.asarray(False), geo_length)
+                           jnp.asarray(False), geo_length, outside)
 
 
 def _detour(model, q_start, q_end, c: PathConstraints, n: int):
@@ -141,7 +149,7 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
     n = method.n_points
     geo = geodesic_path(model, q_start, q_end, method.coarse(), n_points=n, init=method.init,
                         differentiable=differentiable)
-    c = path_constraints(method, geo.length, q_start, q_end, obstacles, mask)
+    c = path_constraints(method, model, geo.length, q_start, q_end, obstacles, mask)
 
     def polished(path):
         return solve(method.geodesic, model, path, c, mode=mode).path
@@ -157,7 +165,7 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
             tightened = lambda p: solve(method.tighten(), model, p, c, mode=mode).path  # noqa: E731
             return jax.lax.cond(found, tightened, lambda _: polished(geo.path), detour), found
 
-        path0, used_detour = jax.lax.cond((clearance_of(geo.path, c) < c.r_inf) & ~c.infeasible, around,
+        path0, used_detour = jax.lax.cond((clearance_of(geo.path, c) < c.r_inf) & ~c.infeasible & ~c.outside, around,
                                           lambda: (polished(geo.path), jnp.asarray(False)))
     c = c._replace(detour=used_detour)
     s = solve(method.algorithm1, model, path0, c, mode=mode)
@@ -175,10 +183,11 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
         return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
     n = method.n_points
     geo = geodesic_paths(model, q_start, q_end, method.coarse(), n_points=n, init=method.init, sizes=sizes)
-    c = jax.vmap(path_constraints, in_axes=(None, 0, 0, 0, 0, 0))(method, geo.length, q_start, q_end, obstacles, mask)
+    c = jax.vmap(path_constraints, in_axes=(None, None, 0, 0, 0, 0, 0))(method, model, geo.length, q_start, q_end,
+                                                                        obstacles, mask)
     use_detour = jnp.zeros(q_start.shape[:1], bool)
     if method.detour:
-        need = (jax.vmap(clearance_of)(geo.path, c) < c.r_inf) & ~c.infeasible
+        need = (jax.vmap(clearance_of)(geo.path, c) < c.r_inf) & ~c.infeasible & ~c.outside
         detour, found = jax.vmap(_detour, in_axes=(None, 0, 0, 0, None))(model, q_start, q_end, c, n)
         use_detour = need & found
         tight = solve(method.tighten(), model, detour, c, mode="staged", active=use_detour, sizes=sizes).path
@@ -248,6 +257,7 @@ def constrained_geodesic(
     if obs.ndim != want or obs.shape[-1] != D or (want == 3 and obs.shape[0] != qs.shape[0]):
         lead = f"{qs.shape[0]}, " if want == 3 else ""
         raise ValueError(f"obstacles: expected shape [{lead}m, {D}], got {obs.shape}")
+    check_real(obs, "obstacles")
     if isinstance(obs, np.ndarray):
         as_finite_array(obs, "obstacles")
     if obs.shape[-2] == 0:
@@ -258,15 +268,21 @@ def constrained_geodesic(
     if mask.shape != obs.shape[:-1]:
         raise ValueError(f"mask: expected shape {obs.shape[:-1]}, got {mask.shape}")
     check_choice(init, "init", INITS)
-    if clearance is not None and not clearance > 0:
-        raise ValueError(f"clearance: must be positive, got {clearance}")
+    if clearance is not None:
+        check_number(clearance, "clearance")
+    for name, v in (("gamma", gamma), ("gamma_smooth", gamma_smooth), ("eta_stick", eta_stick)):
+        check_number(v, name, high=1.0, low_open=name == "gamma")
+    check_number(tol, "tol")
+    check_number(skin, "skin", low_open=False)
+    max_iter = check_count(max_iter, "max_iter")
     dt = model.theta.dtype
     cast = lambda v: np.asarray(v, dt) if isinstance(v, (int, float, np.number)) else jnp.asarray(v, dt)  # noqa: E731
     method = ConstrainedGeodesic(
         geodesic=stick_shorten_solver(model, 1e-6, 0.5, 0.5, geodesic_max_iter),
-        algorithm1=Algorithm1(cast(gamma), cast(gamma_smooth), cast(eta_stick), cast(tol), int(max_iter),
+        algorithm1=Algorithm1(cast(gamma), cast(gamma_smooth), cast(eta_stick), cast(tol), max_iter,
                               bool(smoothing), bool(stick), bool(precondition)),
         clearance=cast(0.0 if clearance is None else clearance), skin=cast(skin),
         detour=bool(detour), n_points=int(n_points), init=init,
     )
-    return _constrained_jit(model, qs, qe, in_dtype(obs, dt, raw=obstacles), mask, method, bool(differentiable))
+    out = _constrained_jit(model, qs, qe, in_dtype(obs, dt, raw=obstacles), mask, method, bool(differentiable))
+    return guard_reverse_mode(out, model, q_start, q_end, obstacles, method, differentiable=bool(differentiable))

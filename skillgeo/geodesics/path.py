@@ -28,10 +28,10 @@ __all__ = [
 
 
 def safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:
-    """||v|| with a zero (not NaN) gradient at v = 0."""
+    """||v|| with a zero (not NaN) gradient at v = 0; NaN where v holds a NaN (never a silent 0)."""
     s = jnp.sum(v * v, axis=axis)
     pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), jnp.where(jnp.isnan(s), s, 0.0))
 
 
 def frames(model: TangentModel, points: jax.Array) -> jax.Array:

@@ -27,6 +27,7 @@ import numpy as np
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.geodesics.driver import solve
+from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
 from skillgeo.geodesics.path import safe_norm
 from skillgeo.manifold.model import TangentModel, tangent_basis
 from skillgeo.status import Status
@@ -53,8 +54,8 @@ def _tangent_move(model, p, v):
 @dataclasses.dataclass(frozen=True)
 class ProjectResult:
     """q [D] on-manifold point; distance [] ||q_in - q||; start [] index of the seed sample;
-    status [] int32 (`skillgeo.Status`: NON_FINITE, OUTSIDE_SUPPORT when q is farther than the
-    model's support from every sample, else SUCCESS); support_distance [] q to the nearest sample."""
+    status [] int32 (`skillgeo.Status`: NON_FINITE; OUTSIDE_SUPPORT when distance or
+    support_distance exceeds the model's support; else SUCCESS); support_distance [] q to the nearest sample."""
 
     q: jax.Array
     distance: jax.Array
@@ -87,10 +88,11 @@ class Project:
     def finish(self, model, s, q, start=None) -> ProjectResult:
         p = s[0]
         sd = nearest_sample_distance(model, p)
-        finite = jnp.all(jnp.isfinite(p))
-        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(sd > model.support, Status.OUTSIDE_SUPPORT,
-                                                                 Status.SUCCESS))
-        return ProjectResult(p, safe_norm(q - p), start, status.astype(jnp.int32), sd)
+        dist = safe_norm(q - p)
+        finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(dist)
+        outside = (sd > model.support) | (dist > model.support)
+        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(outside, Status.OUTSIDE_SUPPORT, Status.SUCCESS))
+        return ProjectResult(p, dist, start, status.astype(jnp.int32), sd)
 
 
 def project_point(model: TangentModel, q: jax.Array, solver: Project = Project()) -> ProjectResult:
@@ -108,11 +110,24 @@ def _project_jit(model, q, solver):
 
 
 def project(model: TangentModel, q, *, n_steps: int = 60, alpha: float = 0.5) -> ProjectResult:
-    """Bring q [D] (or [B, D]) onto the learnt manifold, near where it is."""
-    qa = as_finite_array(q, "q")
+    """Bring q [D] (or [B, D]) onto the learnt manifold, near where it is.
+
+    The result's status is OUTSIDE_SUPPORT when q lies farther than the model's support from the
+    point it projects to, or that point from every sample: the learnt normal spaces say nothing
+    there (e.g. q far from the data).  n_steps >= 1 steps of size alpha in (0, 1]."""
+    qa = _point_array(q, "q")
     if qa.ndim not in (1, 2) or qa.shape[-1] != model.ambient_dim:
         raise ValueError(f"q: expected shape [{model.ambient_dim}] or [B, {model.ambient_dim}], got {qa.shape}")
-    return _project_jit(model, jnp.asarray(qa, model.theta.dtype), Project(alpha, int(n_steps)))
+    check_number(alpha, "alpha", high=1.0)
+    solver = Project(np.asarray(alpha, model.theta.dtype), check_count(n_steps, "n_steps"))
+    return _project_jit(model, jnp.asarray(qa, model.theta.dtype), solver)
+
+
+def _point_array(x, name: str):
+    """x validated: real, finite when concrete (traced arrays pass: under a user's jit)."""
+    a = concrete_or_traced(x)
+    check_real(a, name)
+    return as_finite_array(a, name) if isinstance(a, np.ndarray) else a
 
 
 @partial(
@@ -123,7 +138,9 @@ def project(model: TangentModel, q, *, n_steps: int = 60, alpha: float = 0.5) ->
 @dataclasses.dataclass(frozen=True)
 class ReachResult:
     """q [D] final pose; x [T] fk(q); residual [] ||fk(q) - x_goal||; iterations [];
-    status [] int32 (`skillgeo.Status`); support_distance [] distance from q to the nearest training sample."""
+    status [] int32 (`skillgeo.Status`: SUCCESS when the residual <= tol with q inside the support;
+    MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE (a NaN/inf residual: fk, model or inputs));
+    support_distance [] distance from q to the nearest training sample."""
 
     q: jax.Array
     x: jax.Array
@@ -227,18 +244,25 @@ def reach(
         flagged `Status.OUTSIDE_SUPPORT` (default: `model.support`).
     """
     D = model.ambient_dim
-    qs = as_finite_array(q_start, "q_start")
+    qs = _point_array(q_start, "q_start")
     if qs.ndim not in (1, 2) or qs.shape[-1] != D:
         raise ValueError(f"q_start: expected shape [{D}] or [B, {D}], got {qs.shape}")
-    xg = as_finite_array(x_goal, "x_goal")
+    xg = _point_array(x_goal, "x_goal")
     if xg.ndim not in (1, 2):
         raise ValueError(f"x_goal: expected shape [T] or [B, T], got {xg.shape}")
     if qs.ndim == 2 and (xg.ndim != 2 or xg.shape[0] != qs.shape[0]):
         raise ValueError(f"x_goal: expected [{qs.shape[0]}, T] to match q_start's batch, got {xg.shape}")
+    if not callable(fk):
+        raise ValueError(f"fk: expected a function q [D] -> x [T], got {type(fk).__name__}")
+    check_number(tol, "tol")
+    check_number(damping, "damping", low_open=False)
+    for name, v in (("max_step", max_step), ("support", support)):
+        if v is not None:
+            check_number(v, name)
     dt = model.theta.dtype
     solver = Reach(fk, jnp.asarray(tol, dt), jnp.asarray(damping, dt),
                    jnp.asarray(default_max_step(model) if max_step is None else float(max_step), dt),
-                   jnp.asarray(float(model.support) if support is None else float(support), dt), int(max_iter))
+                   jnp.asarray(model.support if support is None else float(support), dt), check_count(max_iter, "max_iter"))
     return _reach_jit(model, jnp.asarray(qs, dt), jnp.asarray(xg, dt), solver)
 
 

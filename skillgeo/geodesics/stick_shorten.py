@@ -45,7 +45,7 @@ from skillgeo.geodesics.path import (
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
 
-__all__ = ["StickShorten", "GeodesicState", "GeodesicResult"]
+__all__ = ["StickShorten", "GeodesicState", "GeodesicResult", "endpoints_outside", "path_status"]
 
 
 class GeodesicState(NamedTuple):
@@ -67,7 +67,9 @@ class GeodesicState(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class GeodesicResult:
     """path [n_points, D] (endpoints exactly q_start, q_end); length []; converged [];
-    iterations []; status [] int32 (`skillgeo.Status`); err_manifold [] final err_M."""
+    iterations []; status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping test held
+    with finite values and both endpoints inside the data's support; STALLED, MAX_ITER,
+    OUTSIDE_SUPPORT, NON_FINITE); converged [] status == SUCCESS; err_manifold [] final err_M."""
 
     path: jax.Array
     length: jax.Array
@@ -134,13 +136,28 @@ class StickShorten:
         return s.converged | (s.it >= self.max_iter) | (s.scale < 1e-6)
 
     def finish(self, model: TangentModel, s: GeodesicState, consts=None) -> GeodesicResult:
-        finite = jnp.all(jnp.isfinite(s.path))
-        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER))
+        err = err_manifold(model, s.path, s.Qm)
+        status = path_status(model, s.path, err, s.converged, s.scale < 1e-6)
         return GeodesicResult(
             path=s.path,
             length=path_length(s.path),
-            converged=s.converged & finite,
+            converged=status == Status.SUCCESS,
             iterations=s.it,
-            status=status.astype(jnp.int32),
-            err_manifold=err_manifold(model, s.path, s.Qm),
+            status=status,
+            err_manifold=err,
         )
+
+
+def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:
+    """[] an endpoint of path [n, D] lies farther than `model.support` from every training sample."""
+    return jnp.any(support_distance(model, jnp.stack([path[0], path[-1]])) > model.support)
+
+
+def path_status(model: TangentModel, path, err, converged, stalled) -> jax.Array:
+    """The `Status` [] int32 of a path [n, D] with final err_M err []: NON_FINITE (path or err_M),
+    OUTSIDE_SUPPORT (an endpoint), SUCCESS (converged), STALLED (the safeguard's step shrank to
+    nothing) or MAX_ITER."""
+    finite = jnp.all(jnp.isfinite(path)) & jnp.isfinite(err)
+    status = jnp.where(converged, Status.SUCCESS, jnp.where(stalled, Status.STALLED, Status.MAX_ITER))
+    status = jnp.where(endpoints_outside(model, path), Status.OUTSIDE_SUPPORT, status)
+    return jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)

@@ -21,7 +21,7 @@ import numpy as np
 from skillgeo._jit import jit
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.initial import INITS, initial_path
-from skillgeo.geodesics.inputs import check_choice, check_endpoints
+from skillgeo.geodesics.inputs import check_choice, check_count, check_endpoints, check_number, guard_reverse_mode
 from skillgeo.geodesics.stick_shorten import GeodesicResult, StickShorten
 from skillgeo.manifold.model import TangentModel
 
@@ -90,11 +90,17 @@ def geodesic(
     check_choice(init, "init", INITS)
     qs, qe = check_endpoints(model, q_start, q_end, n_points)
     solver = stick_shorten_solver(model, tol, eta_stick, eta_length, max_iter)
-    return _geodesic_jit(model, qs, qe, solver, int(n_points), init, bool(differentiable))
+    out = _geodesic_jit(model, qs, qe, solver, int(n_points), init, bool(differentiable))
+    return guard_reverse_mode(out, model, q_start, q_end, solver, differentiable=bool(differentiable))
 
 
 def stick_shorten_solver(model: TangentModel, tol, eta_stick, eta_length, max_iter: int) -> StickShorten:
-    """A `StickShorten` with its numeric settings in the model's dtype (numpy scalars when concrete)."""
+    """A `StickShorten` with its numeric settings in the model's dtype (numpy scalars when concrete),
+    checked: tol > 0, step sizes in (0, 1], max_iter >= 1 (a ValueError naming the argument)."""
+    check_number(tol, "tol")
+    check_number(eta_stick, "eta_stick", high=1.0)
+    check_number(eta_length, "eta_length", high=1.0)
+    max_iter = check_count(max_iter, "max_iter")
     dt = model.theta.dtype
     cast = lambda v: np.asarray(v, dt) if isinstance(v, (int, float, np.number)) else v  # noqa: E731
     return StickShorten(cast(tol), cast(eta_stick), cast(eta_length), int(max_iter))

@@ -17,10 +17,12 @@ One step of swing leg ``l`` (0 left, 1 right), task-space targets in the support
    (:func:`skills.leg_to_qpos`).
 
 The four stages run in ONE jitted XLA program, vmapped over a batch of steps of one leg (it
-calls the per-point kernels ``_reach_one``/``_geodesic_one`` of :mod:`skillgeo.geodesics`, the same
-code that ``skillgeo.reach``/``skillgeo.geodesics`` jit one by one).  A goal whose reach leaves the
-manifold's support (or does not converge) gets a status (:data:`STEP_STATUS`), never a silent
-extrapolation.
+composes the per-instance kernels `reach_pose` / `geodesic_path` of :mod:`skillgeo.geodesics`, the
+same code that ``skillgeo.reach`` / ``skillgeo.geodesic`` jit one by one).  A :class:`StepPlanner`
+(a pytree: the two manifolds of one leg, their samples' task points and reach step sizes) is
+built once per skill set and leg.  A goal whose reach leaves the manifold's support (or does not
+converge) gets a status (`skillgeo.Status`) and the stage that failed (:data:`STAGES`), never a
+silent extrapolation.
 
 Obstacles: :mod:`skillgeo.robots.nao.obstacles`.
 """
@@ -40,6 +42,7 @@ from skillgeo.geodesics.reaching import Reach, default_max_step, reach_pose
 from skillgeo.geodesics.stick_shorten import StickShorten
 from skillgeo.geodesics.unconstrained import geodesic_path
 from skillgeo.robots.nao import skills as sk
+from skillgeo.robots.nao.refine import lift_swing
 from skillgeo.status import Status
 
 __all__ = ["STAGES", "StepOptions", "StepBatch", "StepPlanner", "step_planner", "generate_steps", "outcome_names",
@@ -57,7 +60,7 @@ class StepOptions:
     n_swing / n_shift: via points of each geodesic; reach_tol (m, sole) and shift_tol (m, sole +
     COM: the data's COM tolerance is 1 mm) and reach_iter of the reaches; geo_iter: geodesic
     iterations; min_apex (m): floor clearance profile ``z_i >= min_apex sin(pi i / (n - 1))``
-    enforced on the swing by :class:`skillgeo.robots.nao.obstacles.TaskSpaceRefine` for up to lift_iter iterations (0 disables: the raw
+    enforced on the swing by :class:`skillgeo.robots.nao.refine.TaskSpaceRefine` for up to lift_iter iterations (0 disables: the raw
     geodesic then slides the sole along the floor, see the module docstring).
     """
 
@@ -157,8 +160,6 @@ def _nearest(tasks, x):
 
 def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions) -> StepBatch:
     """One step (un-jitted kernel): start [2], goal [2] swing-sole x-y in frame S, support_xy [2]."""
-    from skillgeo.robots.nao.obstacles import lift_swing  # the floor-clearance refinement (same package)
-
     leg, sw_model, sh_model = planner.leg, planner.swing, planner.shift
     dt = sw_model.theta.dtype
     z = jnp.zeros(1, dt)
@@ -175,7 +176,8 @@ def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions
     r2 = reach_pose(sh_model, r1.q, x2, reach_sh)
     geo = StickShorten(1e-6, 0.5, 0.5, opts.geo_iter)
     g1 = geodesic_path(sw_model, r0.q, r1.q, geo, n_points=opts.n_swing)
-    swing = lift_swing(sw_model, g1.path, leg, opts) if opts.min_apex > 0 and opts.lift_iter > 0 else g1.path
+    lift = opts.min_apex > 0 and opts.lift_iter > 0
+    swing = lift_swing(sw_model, g1.path, leg, opts.min_apex, opts.lift_iter) if lift else g1.path
     g2 = geodesic_path(sh_model, r1.q, r2.q, geo, n_points=opts.n_shift)
     legs = jnp.concatenate([swing, g2.path[1:]])
     qpos = jax.vmap(lambda q: sk.leg_to_qpos(q, leg, support_xy))(legs)
