@@ -47,6 +47,14 @@ def synthetic(n, D=12, d=4, seed=0):
     return f, rng
 
 
+def sample_cap(rng, n, max_polar_deg=70.0):
+    """[n, 3] uniform samples of the unit sphere's cap with polar angle < max_polar_deg."""
+    u = rng.uniform(np.cos(np.deg2rad(max_polar_deg)), 1.0, n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    s = np.sqrt(1 - u**2)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), u], axis=1)
+
+
 class CompileMeter:
     """Counts what jax compiles inside a ``with`` block, from jax's monitoring events.
 

@@ -47,6 +47,7 @@ def main(argv=None) -> dict:
     import mujoco
     import numpy as np
 
+    from skillgeo.robots import nao
     from skillgeo.robots.nao import data as nd
     from skillgeo.robots.nao import generate as gen
     from skillgeo.robots.nao import skills as sk
@@ -71,7 +72,7 @@ def main(argv=None) -> dict:
         jax.block_until_ready(b.qpos)
         gen_s += time.perf_counter() - t
         q = np.asarray(b.qpos)
-        parts.append(dict(q=q, tg=np.asarray(sk.ctrl_from_qpos_jax(jnp.asarray(q))), leg=np.full(half[leg], leg),
+        parts.append(dict(q=q, tg=np.asarray(nao.ctrl_from_qpos(jnp.asarray(q))), leg=np.full(half[leg], leg),
                           goal=g + gen.default_support_xy(leg), L=L, ok=np.asarray(b.status) == 0))
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     R["generation_s_per_step_batched"] = gen_s / a.n_steps
@@ -79,7 +80,7 @@ def main(argv=None) -> dict:
 
     if not a.float64:
         jax.config.update("jax_enable_x64", False)  # MJX in float32 from here on
-    from skillgeo.sim import rollout as ro
+    from skillgeo.robots.nao import rollout as ro
 
     mx, m = ro.make_mjx_model()
     opts = ro.RolloutOptions()

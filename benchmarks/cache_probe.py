@@ -36,8 +36,7 @@ def main(argv=None) -> dict:
 
     sys.path.insert(0, str(ROOT))
     import skillgeo as sg
-    from benchmarks.bench_core import CompileMeter
-    from benchmarks.run import sample_cap
+    from benchmarks.bench_core import CompileMeter, sample_cap
 
     X = sample_cap(np.random.default_rng(0), 80, 60.0)
     t_import = time.perf_counter() - t0

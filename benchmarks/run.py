@@ -20,7 +20,7 @@ Sections (``--only a,b`` / ``--skip a,b``):
 * ``trf``: scipy least_squares (TRF) per-waypoint optimisation of one path (``bench_core``), as ratios.
 * ``isomap``: scikit-learn Isomap graph geodesic distances vs ours on a sphere cap, against the exact
   great-circle distance (accuracy and time); skipped with a note when scikit-learn is missing.
-* ``mjx``: Nao rollouts, MJX batched vs C MuJoCo serial (``skillgeo.sim.rollout``) at small batches.
+* ``mjx``: Nao rollouts, MJX batched vs C MuJoCo serial (``skillgeo.robots.nao.rollout``) at small batches.
 * ``compile_cache``: ``benchmarks/cache_probe.py`` in two fresh processes sharing one cache directory.
 * ``nao_data`` (full runs only): ``bench_nao_data`` (Nao training data, batched JAX vs scipy TRF).
 
@@ -239,7 +239,7 @@ def cast_model(model, dtype):
 
 def bench_fit(sg, core, plan, itemsize):
     """fit scaling sweeps: one dict per (parameter, value) with times, memory and the estimate."""
-    from skillgeo.manifold.lsml import shortest_path_predecessors
+    from skillgeo.manifold.graph import shortest_path_predecessors
 
     out = {"base": dict(BASE), "restarts": 8, "store_paths": False, "sweeps": {}}
     cache = {}
@@ -427,14 +427,6 @@ def bench_trf(sg, core, plan, problem, model, geo_res):
     return out
 
 
-def sample_cap(rng, n, max_polar_deg=70.0):
-    """[n, 3] uniform samples of the unit sphere's cap with polar angle < max_polar_deg."""
-    u = rng.uniform(np.cos(np.deg2rad(max_polar_deg)), 1.0, n)
-    phi = rng.uniform(0.0, 2 * np.pi, n)
-    s = np.sqrt(1 - u**2)
-    return np.stack([s * np.cos(phi), s * np.sin(phi), u], axis=1)
-
-
 def bench_isomap(sg, core, plan):
     try:
         from sklearn.manifold import Isomap
@@ -445,8 +437,8 @@ def bench_isomap(sg, core, plan):
     out = []
     for n in plan["isomap_n"]:
         rng = np.random.default_rng(0)
-        X = sample_cap(rng, n)
-        P, Q = sample_cap(rng, 40, 65.0), sample_cap(rng, 40, 65.0)
+        X = core.sample_cap(rng, n)
+        P, Q = core.sample_cap(rng, 40, 65.0), core.sample_cap(rng, 40, 65.0)
         gc = np.arccos(np.clip(np.sum(P * Q, 1), -1, 1))
         t = time.perf_counter()
         E = sg.neighborhood_graph(X)
@@ -498,7 +490,7 @@ def nao_rollout_inputs(B, P=31, seed=0):
 
 
 def bench_mjx(plan):
-    from skillgeo.sim import rollout as ro
+    from skillgeo.robots.nao import rollout as ro
 
     mx, m = ro.make_mjx_model()
     opts = ro.RolloutOptions()

@@ -2,7 +2,6 @@ name: nao_obstacle
 experiment: nao_walk
 seed: 0
 nao_walk:
-  seed: 0
   data_dir: null
   n_traj_per_leg: 25
   points_per_phase: 20
@@ -12,7 +11,7 @@ nao_walk:
   restarts: 8
   cv_dims: [1, 2, 3, 4, 5, 6]
   cv_folds: 3
-  cv_penalty: 1.0       # CV rule: argmin log10(max(e(d), cv_floor)) + cv_penalty d (skills.cv_dimension)
+  cv_penalty: 1.0       # CV rule: argmin log10(max(e(d), cv_floor)) + cv_penalty d (skillgeo.manifold.select.cv_dimension)
   cv_floor: 1.0e-6
   cv_skills: [swing_left]
   n_steps: 32
@@ -31,4 +30,3 @@ nao_walk:
   n_baseline: 4
   render_frames: 5      # offscreen frames of a step over the ball (skipped without GL)
   figures: true
-  progress: true

@@ -8,7 +8,7 @@ device runs its share of the paths, and the results are the single-device result
 ``while_loop`` only adds one all-reduce of the loop predicate per iteration).
 
     mesh = skillgeo.batch_mesh()                       # all local devices, axis "batch"
-    res = skillgeo.sharded(lambda a, b: skillgeo.geodesics(model, a, b, n_points=20), qa, qb)
+    res = skillgeo.sharded(lambda a, b: skillgeo.geodesic(model, a, b, n_points=20), qa, qb)
 
 The batch is padded to a multiple of the device count by repeating its last element, and the
 padding is cut off the results.  Models and other unbatched arguments are closed over: they are

@@ -8,6 +8,7 @@ import pytest
 import skillgeo.robots.nao as nao
 from skillgeo.robots.nao import data as D
 from skillgeo.robots.nao import steps as S
+from skillgeo.status import Status
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,7 @@ def test_targets_shapes_and_profile(targets):
 
 def test_jax_solver_constraints(sol_jax, targets):
     assert sol_jax.qpos.shape == (4, 12, nao.NQ)
-    assert np.all(sol_jax.status == S.OK)
+    assert np.all(sol_jax.status == Status.SUCCESS)
     assert sol_jax.swing_pos_err.max() < 1e-3 and sol_jax.support_pos_err.max() < 1e-3
     assert sol_jax.swing_rot_err.max() < 1.0 and sol_jax.support_rot_err.max() < 1.0
     assert sol_jax.torso_tilt.max() < 1.0 and sol_jax.com_err.max() < 1e-3
@@ -57,7 +58,7 @@ def test_jax_solver_constraints(sol_jax, targets):
 
 def test_solvers_reach_same_residuals(sol_jax, sol_scipy):
     jx = S.StepSolution(*(a[[0, 2]] if isinstance(a, np.ndarray) else a for a in sol_jax))
-    assert np.all(sol_scipy.status == S.OK)
+    assert np.all(sol_scipy.status == Status.SUCCESS)
     # constraint residuals both at the solution (float32 JAX vs float64 scipy) and same optimum
     assert jx.residual.max() < 1e-4 and sol_scipy.residual.max() < 1e-4
     np.testing.assert_allclose(jx.cost, sol_scipy.cost, rtol=2e-2, atol=1e-9)
@@ -70,11 +71,11 @@ def test_solvers_reach_same_residuals(sol_jax, sol_scipy):
 def test_unreachable_goal_is_reported():
     tg = S.step_targets([0], [[0.0, 0.05]], [[0.3, 0.05]], [0.02], [[0.0, -0.05]], 3)
     sol = S.solve_jax(tg, n_iter=10, n_warm=4)
-    assert sol.status[0, -1] == S.NOT_CONVERGED and sol.swing_pos_err[0, -1] > 0.01
+    assert sol.status[0, -1] == Status.MAX_ITER and sol.swing_pos_err[0, -1] > 0.01
 
 
 def test_dataset_roundtrip_and_errors(tmp_path, targets, sol_jax):
-    ds = D._dataset(targets, sol_jax, np.ones(4, bool))
+    ds = D.dataset_from_solution(targets, sol_jax, np.ones(4, bool))
     path = D.save_dataset(tmp_path / "steps.npz", ds)
     back = D.load_dataset(path)
     for f in dataclasses.fields(D.NaoDataset):
@@ -107,7 +108,7 @@ def test_dataset_roundtrip_and_errors(tmp_path, targets, sol_jax):
 
 
 def test_playback_stays_standing(targets, sol_jax):
-    ds = D._dataset(targets, sol_jax, np.array([True, False, True, False]))
+    ds = D.dataset_from_solution(targets, sol_jax, np.array([True, False, True, False]))
     pb = D.playback(ds)
     assert pb["standing"].all() and pb["standing_fraction"] == 1.0
 
@@ -143,7 +144,7 @@ def test_generate_small():
 def test_plot_swing_trajectories(tmp_path, targets, sol_jax):
     from skillgeo.robots.nao.plots import plot_swing_trajectories
 
-    ds = D._dataset(targets, sol_jax, np.ones(4, bool))
+    ds = D.dataset_from_solution(targets, sol_jax, np.ones(4, bool))
     out = plot_swing_trajectories({"both": ds}, tmp_path / "fig.png", use_fk=False)
     assert out.exists() and out.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="datasets"):

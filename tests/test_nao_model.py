@@ -1,5 +1,7 @@
 """Nao MJCF: structure, figures from the yaml, default pose, standing in C MuJoCo."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -9,7 +11,8 @@ import yaml
 
 import skillgeo.robots.nao as nao
 
-YAML = Path("/work/shared/nao/nao_h25_v50.yaml")
+ROOT = Path(__file__).resolve().parents[1]
+YAML = Path(nao.__file__).with_name("nao_h25_v50.yaml")  # the figures, committed in the package
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +22,6 @@ def model():
 
 @pytest.fixture(scope="module")
 def figures():
-    if not YAML.exists():
-        pytest.skip("yaml figures not available")
     d = yaml.safe_load(YAML.read_text())
     return d, {j["name"]: j for j in d["joints"]}
 
@@ -64,6 +65,40 @@ def test_figures_match_yaml(model, figures):
     for link in ("LThigh", "RTibia", "LHip"):
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
         assert model.body_mass[bid] == pytest.approx(d["links"][link]["mass_kg"], rel=1e-9)
+
+
+def test_xml_is_built_from_the_committed_figures():
+    r = subprocess.run([sys.executable, "-m", "skillgeo.robots.nao._make_xml", "--check"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_layout_constants_match_model(model):
+    """The qpos/ctrl layout of constants.py (no MuJoCo) is the compiled model's."""
+    for name in nao.JOINT_NAMES:
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        assert nao.qpos_indices([name])[0] == model.jnt_qposadr[jid]
+    assert model.nq == nao.NQ and model.nu == nao.NU
+    ctrl_joints = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in model.actuator_trnid[:, 0]]
+    assert ctrl_joints == list(nao.ACTUATOR_NAMES)
+    q = np.random.default_rng(0).normal(size=(3, nao.NQ))
+    np.testing.assert_array_equal(nao.ctrl_from_qpos(q), q[:, model.jnt_qposadr[model.actuator_trnid[:, 0]]])
+    for side in "lr":  # the foot box figures are the model's
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{side}_foot")
+        s = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_sole")
+        np.testing.assert_allclose(model.geom_size[g], nao.FOOT_HALF, atol=1e-12)
+        np.testing.assert_allclose(model.geom_pos[g] - model.site_pos[s], nao.FOOT_OFFSET, atol=1e-12)
+    for n, v in nao.HOLD_POSE.items():  # arms/head actuators hold the hold pose in the default pose
+        assert nao.default_pose()[nao.qpos_indices([n])[0]] == v
+
+
+def test_import_compiles_nothing():
+    code = ("import skillgeo.robots.nao as nao, skillgeo.robots.nao.kinematics, skillgeo.robots.nao.steps, "
+            "skillgeo.robots.nao.skills, skillgeo.robots.nao.rollout, skillgeo.robots.nao.data\n"
+            "from skillgeo.sim import jax_compat\n"
+            "print('RESULT', nao.packaged_model.cache_info().currsize, jax_compat.xla_cholesky_on_cpu_in_use())")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert "RESULT 0 False" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
 
 
 def test_api(model):

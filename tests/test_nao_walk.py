@@ -19,9 +19,11 @@ import numpy as np
 import pytest
 
 import skillgeo as sg
+from skillgeo.manifold import select
 from skillgeo.robots import nao
 from skillgeo.robots.nao import data as nd
 from skillgeo.robots.nao import generate as gen
+from skillgeo.robots.nao import obstacles as obs
 from skillgeo.robots.nao import skills as sk
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +77,7 @@ def test_manifold_fit_small(left_skills, left_data):
     assert m.ambient_dim == 11 and m.dim == 4
     assert left_skills.info["swing_left"]["fit_residual"] < 1e-2
     s = sk.skill_samples(left_data, "swing")
-    assert sk.heldout_error(m, s["X"], s["traj"]) < 0.05
+    assert select.heldout_residual(m, s["X"], select.temporal_edges(s["traj"])) < 0.05
 
 
 def test_reach_hits_goal(left_skills):
@@ -110,27 +112,41 @@ def test_obstacle_avoidance_clears_ball(left_skills, two_steps):
     radius = np.full(2, 0.012)
     d0 = np.linalg.norm(sole - centre[:, None], axis=-1).min(1) - radius
     assert np.all(d0 < 0)
-    paths, clear = gen.avoid_task_space(left_skills, 0, b, centre, radius, margin=0.005, opts=OPTS)
+    paths, clear = obs.avoid_task_space(left_skills, 0, b, centre, radius, margin=0.005, opts=OPTS)
     assert np.all(np.asarray(clear) > 0.004)
     new = np.asarray(gen.sole_paths(paths, 0))
     assert np.all(new[:, :, 2].max(1) > sole[:, :, 2].max(1))  # goes over: higher apex
     assert np.allclose(new[:, [0, -1]], sole[:, [0, -1]], atol=1e-9)
 
 
-def test_cholesky_fix_present():
-    from skillgeo.sim import _jax_compat, rollout  # noqa: F401  (import applies it)
+_CHOLESKY_SCRIPT = textwrap.dedent("""
+    import jax
+    jax.config.update("jax_platforms", "cpu")
+    import skillgeo.robots.nao.rollout  # noqa: F401  (importing changes nothing process-wide)
+    from skillgeo.sim import jax_compat, use_xla_cholesky_on_cpu
+    before = (jax_compat.xla_cholesky_on_cpu_in_use(), jax_compat.cpu_cholesky_uses_lapack())
+    ok = use_xla_cholesky_on_cpu()
+    print("RESULT", before, ok, jax_compat.xla_cholesky_on_cpu_in_use(), jax_compat.cpu_cholesky_uses_lapack())
+""")
 
-    assert _jax_compat.cholesky_fix_applied()
-    assert not _jax_compat.cpu_cholesky_uses_lapack()
+
+def test_cholesky_workaround_is_explicit_opt_in():
+    r = subprocess.run([sys.executable, "-c", _CHOLESKY_SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")]
+    assert line, r.stdout[-2000:] + r.stderr[-2000:]
+    # before the call: LAPACK's custom call; after it: XLA's own lowering
+    assert line[0] == "RESULT (False, True) True True False", line[0]
 
 
 @pytest.mark.timeout(400)
 def test_mjx_rollout_agrees_with_cpu(two_steps):
-    from skillgeo.sim import rollout as ro
+    from skillgeo.robots.nao import rollout as ro
+    from skillgeo.status import Status
 
     b, _, goal = two_steps
     q = np.asarray(b.qpos)
-    tg = np.asarray(sk.ctrl_from_qpos_jax(jnp.asarray(q)))
+    tg = np.asarray(nao.ctrl_from_qpos(jnp.asarray(q)))
+    np.testing.assert_array_equal(tg, nao.ctrl_from_qpos(q))  # the JAX and numpy paths agree
     gw = goal + gen.default_support_xy(0)
     mx, m = ro.make_mjx_model()
     opts = ro.RolloutOptions(**ROPTS)
@@ -138,11 +154,14 @@ def test_mjx_rollout_agrees_with_cpu(two_steps):
     c = ro.cpu_outcomes(m, q[:, 0], tg, [0, 0], gw, opts)
     assert np.array_equal(np.asarray(out.stable), c["stable"])
     assert np.allclose(np.asarray(out.foot_error), c["foot_error"], atol=1e-4)
-    # NaN state -> outcome (status 2), not a crash; same shapes: no recompile
+    st = np.asarray(out.status)
+    np.testing.assert_array_equal(st == Status.SUCCESS, np.asarray(out.stable))
+    np.testing.assert_array_equal(st == Status.FELL, np.asarray(out.fell) & np.asarray(out.finite))
+    # NaN state -> outcome (status NON_FINITE), not a crash; same shapes: no recompile
     q0 = q[:, 0].copy()
     q0[1, 10] = np.nan
     o2 = ro.rollout_batch(mx, m, q0, tg, [0, 0], gw, opts=opts)
-    assert list(np.asarray(o2.status)) == [int(np.asarray(out.status)[0]), 2]
+    assert list(np.asarray(o2.status)) == [int(st[0]), Status.NON_FINITE]
     assert not bool(np.asarray(o2.stable)[1])
     with pytest.raises(ValueError, match="qpos0"):
         ro.rollout_batch(mx, m, q[:, 0, :5], tg, [0, 0], gw, opts=opts)
@@ -153,7 +172,7 @@ _SHARD_SCRIPT = textwrap.dedent("""
     import jax, numpy as np
     jax.config.update("jax_enable_x64", True)
     from skillgeo.robots import nao
-    from skillgeo.sim import rollout as ro
+    from skillgeo.robots.nao import rollout as ro
     assert len(jax.devices()) == 4, jax.devices()
     mx, m = ro.make_mjx_model()
     q0 = nao.default_pose()
@@ -226,7 +245,7 @@ def test_render_skips_with_reason(tmp_path, monkeypatch):
 
     r = plots.render_step_over_ball(tmp_path / "x.png", _pose_rows(), n_frames=2, backends=("no-such-gl",))
     assert "no-such-gl" in r["skipped"] and "MUJOCO_GL" in r["skipped"]  # mujoco's own message
-    monkeypatch.setattr(render, "_one_backend", lambda be, *a: f"{be}: cannot open display")
+    monkeypatch.setattr(render, "try_backend", lambda be, *a: f"{be}: cannot open display")
     r = plots.render_step_over_ball(tmp_path / "x.png", _pose_rows(), n_frames=2)
     assert r["skipped"].startswith("no offscreen GL context") and "egl" in r["skipped"] and "osmesa" in r["skipped"]
     assert not (tmp_path / "x.png").exists()
@@ -235,11 +254,11 @@ def test_render_skips_with_reason(tmp_path, monkeypatch):
 
 def test_floor_points_below_floor(left_skills, two_steps):
     b, _, _ = two_steps
-    fp, ok = gen.floor_points(left_skills, 0, np.asarray(b.leg[:, :OPTS.n_swing]), depths=(0.004, 0.012), n=8)
+    fp, ok = obs.floor_points(left_skills, 0, np.asarray(b.leg[:, :OPTS.n_swing]), depths=(0.004, 0.012), n=8)
     assert fp.shape == (2, 16, 11) and ok.mean() > 0.9
     z = np.asarray(gen.sole_paths(jnp.asarray(fp), 0))[..., 2]
     assert np.allclose(z[ok].reshape(-1), np.where(np.arange(16) % 2 == 0, -0.004, -0.012)[None].repeat(2, 0)[ok], atol=1e-3)
-    assert np.abs(np.asarray(sk.heldout_error(left_skills.swing(0), fp[0], np.zeros(16, int)))) < 0.05  # on the manifold
+    assert np.abs(np.asarray(select.heldout_residual(left_skills.swing(0), fp[0], select.temporal_edges(np.zeros(16, int))))) < 0.05  # on the manifold
 
 
 def _manifold_3d_in_8d(n_traj=16, n_pts=15, seed=0):
@@ -258,11 +277,11 @@ def _manifold_3d_in_8d(n_traj=16, n_pts=15, seed=0):
 @pytest.mark.timeout(300)
 def test_cv_dimension_finds_known_dimension():
     s = _manifold_3d_in_8d()
-    cv = sk.cv_dimension(s, (1, 2, 3, 4, 5), 12, key=jax.random.key(0), n_folds=2, restarts=2)
+    cv = select.cv_dimension(s, (1, 2, 3, 4, 5), 12, key=jax.random.key(0), n_folds=2, restarts=2)
     assert cv["chosen_dim"] == 3, cv  # the generating dimension, not chosen by us
     e = np.asarray(cv["heldout_error"])
     assert e[1] > 30 * e[2] and e[2] < 5 * e[4]  # the knee: dimension 3 explains all but the fit error
     # the same held-out curve under other prices: free dimensions pick the lowest error, dear ones fewer
-    assert sk.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, restarts=2, penalty=3.0)["chosen_dim"] == 2
+    assert select.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, restarts=2, penalty=3.0)["chosen_dim"] == 2
     with pytest.raises(ValueError, match="floor"):
-        sk.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, floor=0.0)
+        select.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, floor=0.0)

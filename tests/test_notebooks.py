@@ -1,5 +1,6 @@
 """The notebooks run top to bottom (small setting)."""
 
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -19,9 +20,24 @@ def _execute_small(name, tmp_path, monkeypatch) -> str:
     return "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
 
 
+def _offscreen_gl() -> bool:
+    """Whether this machine renders offscreen (a one-sphere scene through skillgeo.sim.render)."""
+    import numpy as np
+
+    from skillgeo.sim import render
+
+    xml = ('<mujoco><worldbody><light pos="0 0 2"/><body><freejoint/><geom type="sphere" size=".1" rgba="1 0 0 1"/>'
+           '</body></worldbody></mujoco>')
+    with tempfile.TemporaryDirectory() as tmp:
+        r = render.render_strip(xml, np.array([[0, 0, 0, 1.0, 0, 0, 0]]), Path(tmp) / "probe.png",
+                                camera=render.side_camera([0, 0, 0], distance=1.0), width=32, height=32)
+    return "file" in r
+
+
 @pytest.mark.timeout(600)
 def test_arm3_notebook_executes(tmp_path, monkeypatch):
     outputs = _execute_small("arm3.ipynb", tmp_path, monkeypatch)
+    assert "60 samples" in outputs  # the small setting: SKILLGEO_NB_SMALL reached the kernel
     assert "manifold error mean/max" in outputs and "status 0" in outputs
 
 
@@ -41,6 +57,11 @@ def test_notebooks_are_valid_python():
 @pytest.mark.timeout(600)
 def test_nao_walk_notebook_executes(tmp_path, monkeypatch):
     outputs = _execute_small("nao_walk.ipynb", tmp_path, monkeypatch)
+    assert "'left': (12, " in outputs  # the small setting (12 trajectories): SKILLGEO_NB_SMALL reached the kernel
     assert "status: ['ok', 'ok']" in outputs and "chosen d =" in outputs
     assert "joint-space points" in outputs and "MJX/CPU outcome agreement 100%" in outputs
-    assert "'file': 'step_over_ball.png'" in outputs or "'skipped': 'no offscreen GL context" in outputs
+    # the render cell writes the strip exactly where this machine has offscreen GL, else says why not
+    if _offscreen_gl():
+        assert "'file': 'step_over_ball.png'" in outputs and (tmp_path / "step_over_ball.png").stat().st_size > 1000
+    else:
+        assert "'skipped': 'no offscreen GL context" in outputs and not (tmp_path / "step_over_ball.png").exists()

@@ -1,4 +1,4 @@
-"""Tests for skillgeo.robots.planar_arm (paper section III, three-link arm).
+"""Tests for the skillgeo.robots.planar_arm package (paper section III, three-link arm).
 
 References used here are independent of the solver's own parameterisation:
 brute force scans the feasible curve by the *first joint angle* q1 (the solver
@@ -77,7 +77,7 @@ def test_fk_grad_fd_jit_vmap():
                      for e in np.eye(3)], -1)
     np.testing.assert_allclose(np.asarray(J), J_fd, atol=1e-9)
     # analytic numpy Jacobian used by the solver agrees
-    np.testing.assert_allclose(pa._kin_np(L, np.asarray(q)[None])[1][0], J_fd, atol=1e-9)
+    np.testing.assert_allclose(pa.kinematics_np(L, np.asarray(q)[None])[1][0], J_fd, atol=1e-9)
     qs = jnp.asarray(np.random.default_rng(0).uniform(-3, 3, (7, 3)))
     np.testing.assert_allclose(jax.jit(jax.vmap(lambda q: fk(ARM, q)))(qs), fk(ARM, qs), atol=1e-14)
     P = joint_positions(ARM, qs)
@@ -131,7 +131,7 @@ def test_global_vs_brute_force_and_slsqp(r, th):
 
 def test_manifold_continuity():
     """q* is continuous on the closed half disc (|x| <= 0.98): bounded difference quotients."""
-    g = pa._task_grid(ARM, 1.0 / 64, 0.98)  # also the geodesic cache
+    g = pa.task_grid(ARM, 1.0 / 64, 0.98)  # also the geodesic cache
     G = g.graph.tocoo()
     ratio = G.data / np.linalg.norm(g.x[G.row] - g.x[G.col], axis=-1)
     assert ratio.max() < 30.0  # measured ~21, attained near (1/3, 0) where link 3 folds back

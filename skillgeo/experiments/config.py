@@ -3,7 +3,7 @@
 A config file has three top-level keys besides the experiment's own section::
 
     name: arm3            # run-folder prefix
-    experiment: arm3      # which experiment (see `EXPERIMENTS`)
+    experiment: arm3      # which experiment (`skillgeo.experiments.registry.EXPERIMENTS`)
     seed: 0               # all randomness derives from it
     arm3: {...}           # that experiment's fields (its dataclass)
 
@@ -23,19 +23,14 @@ from typing import Any
 
 import yaml
 
-__all__ = ["ConfigError", "ExperimentConfig", "load_config", "parse_config", "apply_overrides", "to_dict", "register"]
+from skillgeo.experiments.registry import EXPERIMENTS
+
+__all__ = ["ConfigError", "ExperimentConfig", "load_config", "parse_config", "apply_overrides", "to_dict",
+           "config_to_dict"]
 
 
 class ConfigError(ValueError):
     """A config key is unknown, of the wrong type, or out of range."""
-
-
-EXPERIMENTS: dict[str, tuple[type, Any]] = {}
-
-
-def register(name: str, config_cls: type, run_fn) -> None:
-    """Register an experiment: its section dataclass and `run_fn(section, seed, out_dir, progress) -> metrics`."""
-    EXPERIMENTS[name] = (config_cls, run_fn)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,7 +146,6 @@ def to_dict(obj) -> Any:
 
 def parse_config(data: dict) -> ExperimentConfig:
     """Validate a config mapping (as read from YAML)."""
-    _ensure_registered()
     if not isinstance(data, dict):
         raise ConfigError(f"config: expected a mapping at the top level, got {type(data).__name__}")
     exp = data.get("experiment")
@@ -167,8 +161,7 @@ def parse_config(data: dict) -> ExperimentConfig:
     seed = _coerce(data.get("seed", 0), int, "seed")
     if seed < 0:
         raise ConfigError(f"seed: {seed} is out of range; allowed [0, None]")
-    cls, _ = EXPERIMENTS[exp]
-    params = from_dict(cls, data.get(exp), exp)
+    params = from_dict(EXPERIMENTS[exp].config, data.get(exp), exp)
     return ExperimentConfig(name=name, experiment=exp, seed=seed, params=params)
 
 
@@ -202,9 +195,6 @@ def load_config(path, overrides: list[str] = ()) -> ExperimentConfig:
 
 
 def config_to_dict(cfg: ExperimentConfig) -> dict:
+    """The resolved config as a YAML mapping (what the runner writes as config.yaml)."""
     return {"name": cfg.name, "experiment": cfg.experiment, "seed": cfg.seed, cfg.experiment: to_dict(cfg.params)}
 
-
-def _ensure_registered():
-    if not EXPERIMENTS:
-        import skillgeo.experiments.registry  # noqa: F401

@@ -9,23 +9,23 @@ and the per-pose accuracy table in the metrics.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 from skillgeo.robots.nao.data import NaoDataConfig
 
-__all__ = ["NaoDataExperiment", "run_nao_data"]
+__all__ = ["NaoDataExperiment", "run"]
 
-# The section's fields are NaoDataConfig's; the top-level seed replaces its own.
+# The section's fields are NaoDataConfig's; the run's seed replaces its own.
 NaoDataExperiment = NaoDataConfig
 
 
-def run_nao_data(cfg: NaoDataConfig, seed: int, out: Path, progress: bool = True) -> dict:
+def run(cfg: NaoDataConfig, ctx) -> dict:
+    """Generate, save and plot the datasets into ``ctx.out``; returns the metrics."""
     from skillgeo.robots.nao import data, plots
 
-    cfg = dataclasses.replace(cfg, seed=seed)
-    datasets, metrics = data.generate(cfg, progress=progress)
+    cfg = dataclasses.replace(cfg, seed=ctx.seed)
+    datasets, metrics = data.generate(cfg, progress=ctx.progress)
     files = {}
     for leg, ds in datasets.items():
-        files[leg] = data.save_dataset(out / f"nao_{leg}.npz", ds).name
-    plots.plot_swing_trajectories(datasets, out / "fig4_swing_paths.png")
+        files[leg] = data.save_dataset(ctx.out / f"nao_{leg}.npz", ds).name
+    plots.plot_swing_trajectories(datasets, ctx.out / "fig4_swing_paths.png")
     return {"files": files, **metrics}

@@ -1,26 +1,30 @@
-"""The experiments the runner knows (name -> section dataclass, run function)."""
+"""The experiments the runner knows: name -> `Experiment` (section dataclass, run function, float64).
+
+Every experiment has one signature, ``run(cfg, ctx) -> metrics``: ``cfg`` its validated YAML
+section (a frozen dataclass), ``ctx`` a `skillgeo.experiments.context.RunContext`; ``metrics``
+a JSON-friendly dict (numpy scalars and arrays allowed: the runner encodes them).  A new
+experiment is one entry here.
+"""
 
 from __future__ import annotations
 
-import importlib.util
+from typing import Callable, NamedTuple
 
-from skillgeo.experiments.arm3 import Arm3Config, run_arm3
-from skillgeo.experiments.config import register
-from skillgeo.experiments.nao_data import NaoDataExperiment, run_nao_data
+from skillgeo.experiments import arm3, nao_data, nao_walk
 
-register("arm3", Arm3Config, run_arm3)
-register("nao_data", NaoDataExperiment, run_nao_data)
+__all__ = ["Experiment", "EXPERIMENTS"]
 
-if importlib.util.find_spec("skillgeo.experiments.nao_walk") is not None:
-    from skillgeo.experiments import nao_walk as _nw
 
-    if hasattr(_nw, "NaoWalkConfig") and hasattr(_nw, "run_nao_walk"):
+class Experiment(NamedTuple):
+    """``config``: the section dataclass; ``run(cfg, ctx) -> metrics``; ``x64``: run under jax_enable_x64."""
 
-        def _run_nao_walk(params, seed, out, progress):
-            import dataclasses
+    config: type
+    run: Callable
+    x64: bool
 
-            if "seed" in {f.name for f in dataclasses.fields(params)}:
-                params = dataclasses.replace(params, seed=seed)
-            return _nw.run_nao_walk(params, out)
 
-        register("nao_walk", _nw.NaoWalkConfig, _run_nao_walk)
+EXPERIMENTS: dict[str, Experiment] = {
+    "arm3": Experiment(arm3.Arm3Config, arm3.run, x64=True),
+    "nao_data": Experiment(nao_data.NaoDataExperiment, nao_data.run, x64=False),
+    "nao_walk": Experiment(nao_walk.NaoWalkConfig, nao_walk.run, x64=True),
+}

@@ -1,5 +1,9 @@
 """Run an experiment into its own folder, atomically.
 
+The runner owns what every experiment shares: float64 (each registry entry says whether
+it runs under ``jax_enable_x64``), the `RunContext` (seed, folder, progress, logger), JSON
+encoding (`to_json`) and writing ``metrics.json``.
+
 Layout of a finished run folder::
 
     runs/<name>-<YYYYmmdd-HHMMSS>/
@@ -24,37 +28,52 @@ import shutil
 import time
 from pathlib import Path
 
+import jax
+import numpy as np
 import yaml
 
-from skillgeo.experiments.config import (
-    EXPERIMENTS,
-    ExperimentConfig,
-    _ensure_registered,
-    config_to_dict,
-    parse_config,
-)
+from skillgeo.experiments.config import ExperimentConfig, config_to_dict, parse_config
+from skillgeo.experiments.context import RunContext
+from skillgeo.experiments.registry import EXPERIMENTS
 
-__all__ = ["run", "RunExists", "write_json_atomic", "summary"]
+__all__ = ["run", "RunExists", "to_json", "write_json_atomic", "summary"]
 
 
 class RunExists(RuntimeError):
     """The output folder holds a run with a different config."""
 
 
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (np.ndarray, jax.Array)):
+        return np.asarray(o).tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"metrics: not JSON serialisable: {type(o).__name__}")
+
+
+def to_json(obj) -> str:
+    """``obj`` as indented JSON with sorted keys; numpy/JAX scalars and arrays as numbers and lists."""
+    return json.dumps(obj, indent=2, sort_keys=True, default=_json_default)
+
+
 def write_json_atomic(path: Path, obj) -> None:
+    """Write `to_json(obj)` to ``path`` through a temporary file (never a half-written file)."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
+    tmp.write_text(to_json(obj))
     os.replace(tmp, path)
 
 
-def _json_default(o):
-    import numpy as np
+def _logger(name: str, on: bool):
+    """``log(msg)`` printing ``[name  elapsed s] msg`` when ``on``."""
+    t0 = time.perf_counter()
 
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    def log(msg: str) -> None:
+        if on:
+            print(f"[{name} {time.perf_counter() - t0:7.1f}s] {msg}", flush=True)
+
+    return log
 
 
 def summary(cfg: ExperimentConfig, metrics: dict, out: Path) -> str:
@@ -82,9 +101,10 @@ def run(config, out: str | os.PathLike | None = None, *, runs_dir: str | os.Path
     Args:
       config: an `ExperimentConfig` or a config mapping (validated here).
       out: the run folder (default: `runs_dir/<name>-<timestamp>`).
-      progress: show progress bars.
+      progress: show progress bars and log lines.
+
+    The experiment's metrics are returned as written to metrics.json (JSON types).
     """
-    _ensure_registered()
     cfg = config if isinstance(config, ExperimentConfig) else parse_config(config)
     resolved = config_to_dict(cfg)
     out = Path(out) if out is not None else Path(runs_dir) / f"{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -102,11 +122,14 @@ def run(config, out: str | os.PathLike | None = None, *, runs_dir: str | os.Path
     work.mkdir(parents=True)
     try:
         (work / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-        _, fn = EXPERIMENTS[cfg.experiment]
+        exp = EXPERIMENTS[cfg.experiment]
+        ctx = RunContext(seed=cfg.seed, out=work, progress=progress, log=_logger(cfg.experiment, progress))
         t0 = time.perf_counter()
-        metrics = fn(cfg.params, cfg.seed, work, progress)
+        with jax.enable_x64(exp.x64):
+            metrics = exp.run(cfg.params, ctx)
         metrics = {"experiment": cfg.experiment, "wall_time_s": time.perf_counter() - t0, **metrics}
         write_json_atomic(work / "metrics.json", metrics)
+        metrics = json.loads((work / "metrics.json").read_text())
         (work / "DONE").write_text(time.strftime("%Y-%m-%dT%H:%M:%S\n"))
         if out.exists():
             out.rmdir()  # empty folder named by --out

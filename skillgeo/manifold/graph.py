@@ -3,7 +3,8 @@
 Distances are measured in a task space (end-effector or foot positions) when one
 is given, otherwise on the samples themselves.  Consecutive samples of one
 demonstrated trajectory are always neighbours (as in ST-Isomap), and the radius
-is grown until the graph forms a single connected component.
+is grown until the graph forms a single connected component.  All-pairs shortest
+paths on the graph (`shortest_path_predecessors`) initialise geodesics through the data.
 """
 
 from __future__ import annotations
@@ -12,12 +13,12 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree, shortest_path
 from scipy.spatial import cKDTree
 
 from skillgeo._checks import as_finite_array
 
-__all__ = ["GraphInfo", "neighborhood_graph", "edge_lengths"]
+__all__ = ["GraphInfo", "neighborhood_graph", "edge_lengths", "shortest_path_predecessors"]
 
 
 class GraphInfo(NamedTuple):
@@ -170,3 +171,32 @@ def edge_lengths(X, edges) -> np.ndarray:
     X = np.asarray(X)
     edges = np.asarray(edges)
     return np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
+
+
+def shortest_path_predecessors(X: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, int]:
+    """All-pairs shortest paths on the graph X [n, D], edges [E, 2] with joint-space edge lengths.
+
+    Returns pred [n, n] int32 (pred[s, t] = vertex before t on the path s -> t,
+    -1 on the diagonal) and the most edges on any of those paths.
+    """
+    n = len(X)
+    w = np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
+    w = np.maximum(w, 1e-12)
+    g = coo_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    _, pred = shortest_path(g, method="D", directed=False, return_predecessors=True)
+    pred = pred.astype(np.int32)
+    # hop count of every path: hops[s, t] = hops[s, pred[s, t]] + 1, by BFS order of distance.
+    hops = np.zeros((n, n), dtype=np.int32)
+    rows = np.arange(n)
+    cur = pred.copy()
+    k = 0
+    alive = cur >= 0
+    while alive.any():
+        k += 1
+        hops[alive] += 1
+        nxt = np.where(alive, cur, 0)
+        cur = np.where(alive, pred[rows[:, None], nxt], -1)
+        alive = cur >= 0
+        if k > n:  # pragma: no cover - would mean a cycle in pred
+            raise AssertionError("predecessor matrix has a cycle")
+    return pred, int(hops.max())

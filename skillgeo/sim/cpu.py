@@ -9,11 +9,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-
-def _tilt_deg(quat: np.ndarray) -> float:
-    """Angle (deg) between the body z axis and world z for a unit quaternion (w, x, y, z)."""
-    w, x, y, _ = quat / np.linalg.norm(quat)
-    return float(np.degrees(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))))
+from skillgeo.sim.rotations import tilt_deg
 
 
 def rollout_cpu(model: mujoco.MjModel, qpos0, ctrl_seq, n_substeps: int = 10, settle_steps: int = 500,
@@ -54,7 +50,7 @@ def rollout_cpu(model: mujoco.MjModel, qpos0, ctrl_seq, n_substeps: int = 10, se
             mujoco.mj_step(model, d)
         finite = finite and bool(np.all(np.isfinite(d.qpos)))
         height[i] = d.qpos[adr + 2]
-        tilt[i] = _tilt_deg(d.qpos[adr + 3:adr + 7]) if finite else np.inf
+        tilt[i] = float(tilt_deg(d.qpos[adr + 3:adr + 7])) if finite else np.inf
         qpos[i] = d.qpos
         if fell_at < 0 and (not finite or height[i] < min_height or tilt[i] > max_tilt_deg):
             fell_at = i

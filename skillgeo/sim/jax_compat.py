@@ -1,10 +1,12 @@
-"""The one place where skillgeo touches private JAX API (pinned: jax 0.10.x; checked on import).
+"""The one place where skillgeo touches private JAX API (pinned: jax 0.10.x): an explicit opt-in.
 
 MJX on CPU: a vmapped ``mjx.step`` of Nao-sized models (nv >= 32, batch 16-64) hangs at 0% CPU
 inside jaxlib's batched LAPACK Cholesky custom call (see shared/DEPENDENCY-NOTES.md).  Routing
 ``cholesky_p`` on the CPU platform to XLA's own lowering (the one used on other platforms)
-avoids the custom call.  :func:`apply_cholesky_fix` is idempotent; if the private symbol is
-missing (another JAX version) it returns False and changes nothing (GPU runs do not need it).
+avoids the custom call.  Nothing happens at import: :func:`use_xla_cholesky_on_cpu` (called by the
+code that runs MJX batches, e.g. ``skillgeo.robots.nao.rollout``'s entry points) changes the
+lowering for the whole process.  It is idempotent; if the private symbol is missing (another JAX
+version) it returns False and changes nothing (GPU runs do not need it).
 """
 
 from __future__ import annotations
@@ -12,8 +14,9 @@ from __future__ import annotations
 _APPLIED = False
 
 
-def apply_cholesky_fix() -> bool:
-    """Register XLA's Cholesky lowering for ``platform="cpu"``; returns whether it is in place."""
+def use_xla_cholesky_on_cpu() -> bool:
+    """Register XLA's Cholesky lowering for ``platform="cpu"`` (process-wide, from now on); returns
+    whether it is in place."""
     global _APPLIED
     if _APPLIED:
         return True
@@ -29,7 +32,8 @@ def apply_cholesky_fix() -> bool:
     return True
 
 
-def cholesky_fix_applied() -> bool:
+def xla_cholesky_on_cpu_in_use() -> bool:
+    """Whether :func:`use_xla_cholesky_on_cpu` has taken effect in this process."""
     return _APPLIED
 
 
@@ -43,4 +47,4 @@ def cpu_cholesky_uses_lapack() -> bool:
     return "lapack" in txt.lower() or "potrf" in txt.lower()
 
 
-__all__ = ["apply_cholesky_fix", "cholesky_fix_applied", "cpu_cholesky_uses_lapack"]
+__all__ = ["use_xla_cholesky_on_cpu", "xla_cholesky_on_cpu_in_use", "cpu_cholesky_uses_lapack"]

@@ -34,7 +34,9 @@ def side_camera(lookat, distance: float = 0.75, azimuth: float = -90.0, elevatio
             "azimuth": float(azimuth), "elevation": float(elevation)}
 
 
-def _one_backend(backend: str, inp: Path, outp: Path, timeout: float) -> str | None:
+def try_backend(backend: str, inp: Path, outp: Path, timeout: float) -> str | None:
+    """Render the job file inp to outp with GL backend `backend` in a subprocess (at most timeout s):
+    None on success, else the reason it failed (one line)."""
     env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
         r = subprocess.run([sys.executable, str(Path(__file__).resolve()), str(inp), str(outp)], env=env,
@@ -80,7 +82,7 @@ def render_strip(xml: str, qpos_rows, path, *, labels=None, ball=None, markers=N
                  camera=np.asarray([*camera["lookat"], camera["distance"], camera["azimuth"], camera["elevation"]]),
                  size=np.asarray([width, height]))
         for be in backends:
-            why = _one_backend(be, inp, outp, timeout)
+            why = try_backend(be, inp, outp, timeout)
             if why is None:
                 imgs = np.load(outp)["images"]
                 _write_strip(path, imgs, labels)

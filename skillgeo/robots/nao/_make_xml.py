@@ -7,7 +7,8 @@ frames) and the finger links (mimic joints of LHand/RHand, taken at angle 0) are
 into the body that carries them: mass, COM and inertia are combined exactly
 (parallel-axis theorem), so the total mass equals the URDF's.
 
-Usage: ``python -m skillgeo.robots.nao._make_xml [path/to/nao_h25_v50.yaml]``.
+Usage: ``python -m skillgeo.robots.nao._make_xml [--check] [path/to/nao_h25_v50.yaml]`` (default: the
+copy beside this script; ``--check``: compare with the committed nao.xml instead of writing it).
 The generated XML is committed; this script only documents how it was made.
 """
 
@@ -19,24 +20,18 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-YAML_DEFAULT = "/work/shared/nao/nao_h25_v50.yaml"
+from skillgeo.robots.nao.constants import (
+    FOOT_HALF, FOOT_X, HEAD_JOINTS, HOLD_POSE, JOINT_NAMES, LARM_JOINTS, LLEG_JOINTS, RARM_JOINTS, RLEG_JOINTS,
+    SOLE_Z,
+)
+from skillgeo.sim.rotations import rpy_to_mat
+
+#: The figures, committed beside this script (a copy of the project's shared nao_h25_v50.yaml).
+YAML_DEFAULT = Path(__file__).with_name("nao_h25_v50.yaml")
 
 # Joints that become MuJoCo hinges (26 = 25 DoF of the Nao H25 + the coupled RHipYawPitch).
-HEAD = ["HeadYaw", "HeadPitch"]
-LLEG = ["LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll"]
-RLEG = ["RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll"]
-LARM = ["LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw", "LHand"]
-RARM = ["RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand"]
-HINGES = HEAD + LLEG + RLEG + LARM + RARM
-
-# Arm/head hold pose (rad): arms down along the body, elbows slightly bent, hands closed.
-HOLD_POSE = {
-    "HeadYaw": 0.0, "HeadPitch": 0.0,
-    "LShoulderPitch": 1.45, "LShoulderRoll": 0.15, "LElbowYaw": -1.2, "LElbowRoll": -0.5,
-    "LWristYaw": 0.0, "LHand": 0.0,
-    "RShoulderPitch": 1.45, "RShoulderRoll": -0.15, "RElbowYaw": 1.2, "RElbowRoll": 0.5,
-    "RWristYaw": 0.0, "RHand": 0.0,
-}
+HEAD, LLEG, RLEG, LARM, RARM = HEAD_JOINTS, LLEG_JOINTS, RLEG_JOINTS, LARM_JOINTS, RARM_JOINTS
+HINGES = JOINT_NAMES
 
 LEG_KP = 60.0  # N m / rad (position servo gain, leg joints)
 LEG_KV = 0.5  # N m s / rad
@@ -44,21 +39,6 @@ HOLD_KP = 30.0  # arm/head hold gain
 HOLD_KV = 0.2
 ARMATURE = 0.01
 DAMPING = 0.5
-
-# Published foot size (yaml notes): 0.16 m x 0.088 m.  Box centred on the FSR centroid
-# (x = +0.02 m ahead of the ankle, from the FSR frame offsets in the yaml).
-FOOT_HALF = (0.08, 0.044, 0.005)
-FOOT_X = 0.02
-SOLE_Z = -0.04511  # LLeg_effector_fixedjoint (yaml)
-
-
-def _rpy_to_mat(rpy):
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
 
 
 def _inertia(link):
@@ -71,7 +51,8 @@ def _f(x):
     return " ".join(f"{v:.9g}" for v in x)
 
 
-def build(yaml_path: str = YAML_DEFAULT) -> str:
+def build(yaml_path=YAML_DEFAULT) -> str:
+    """MJCF text of the Nao from the figures in ``yaml_path``."""
     d = yaml.safe_load(Path(yaml_path).read_text())
     links, joints = d["links"], d["joints"]
     by_child = {j["child"]: j for j in joints}
@@ -88,13 +69,13 @@ def build(yaml_path: str = YAML_DEFAULT) -> str:
             if j is None:  # base_link (root, mass 1e-10): attach to torso at identity
                 cur = "torso"
                 break
-            rj = _rpy_to_mat(j["origin_rpy_rad"])
+            rj = rpy_to_mat(j["origin_rpy_rad"])
             p = np.asarray(j["origin_xyz_m"], float) + rj @ p
             r = rj @ r
             cur = j["parent"]
         if m <= 0:
             continue
-        rc = _rpy_to_mat(link["com_rpy_rad"])
+        rc = rpy_to_mat(link["com_rpy_rad"])
         com = p + r @ np.asarray(link["com_xyz_m"], float)
         inertia = (r @ rc) @ _inertia(link) @ (r @ rc).T
         merged[cur].append((m, com, inertia))
@@ -235,8 +216,20 @@ def build(yaml_path: str = YAML_DEFAULT) -> str:
     return xml
 
 
-if __name__ == "__main__":
-    path = sys.argv[1] if len(sys.argv) > 1 else YAML_DEFAULT
+def main(argv) -> int:
+    """``[yaml]``: write nao.xml; ``--check [yaml]``: exit 1 unless the built XML equals the committed one."""
+    check = "--check" in argv
+    args = [a for a in argv if a != "--check"]
+    xml = build(args[0] if args else YAML_DEFAULT)
     out = Path(__file__).with_name("nao.xml")
-    out.write_text(build(path))
+    if check:
+        same = xml == out.read_text()
+        print(f"{out} {'matches' if same else 'DIFFERS FROM'} the figures")
+        return 0 if same else 1
+    out.write_text(xml)
     print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -21,6 +21,8 @@ import numpy as np
 
 from skillgeo.robots import nao
 from skillgeo.robots.nao import steps as st
+from skillgeo.sim.rotations import rotation_angle_deg
+from skillgeo.status import Status
 
 FORMAT = "skillgeo.nao_steps"
 VERSION = 1
@@ -113,7 +115,8 @@ def _solve(cfg: NaoDataConfig, targets: st.StepTargets) -> st.StepSolution:
     return st.solve_scipy(targets, tol=cfg.tolerances)
 
 
-def _dataset(targets, sol, keep) -> NaoDataset:
+def dataset_from_solution(targets: st.StepTargets, sol: st.StepSolution, keep) -> NaoDataset:
+    """The :class:`NaoDataset` of the kept trajectories (``keep [B]`` bool) of solved ``targets``."""
     b = int(keep.sum())
     p = targets.phase.shape[0]
     return NaoDataset(
@@ -140,8 +143,7 @@ def pose_metrics(ds: NaoDataset) -> dict:
             mujoco.mj_kinematics(model, d)
             sw_err.append(np.linalg.norm(d.site(sw).xpos - ds.swing_target[i, k]))
             for s in (sw, su):
-                r = d.site(s).xmat.reshape(3, 3)
-                flat.append(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+                flat.append(rotation_angle_deg(d.site(s).xmat.reshape(3, 3)))
             q = ds.qpos[i, k, 7:]
             lim_ok.append(bool(np.all(q >= lo - 1e-9) & np.all(q <= hi + 1e-9)))
             if ds.phase[i, k] == 0:
@@ -188,7 +190,7 @@ def generate(cfg: NaoDataConfig = NaoDataConfig(), progress: bool = True) -> tup
     """Generate stepping data for both legs.
 
     Returns ``({"left": NaoDataset, "right": NaoDataset}, metrics)``.  ``n_traj_per_leg *
-    oversample`` candidates are solved per leg; the first ``n_traj_per_leg`` with every pose OK are
+    oversample`` candidates are solved per leg; the first ``n_traj_per_leg`` with every pose SUCCESS are
     kept (all candidates, failed included, if ``cfg.include_failed``).
     """
     if not isinstance(cfg, NaoDataConfig):
@@ -203,7 +205,7 @@ def generate(cfg: NaoDataConfig = NaoDataConfig(), progress: bool = True) -> tup
               flush=True)
     sol = _solve(cfg, both)
     wall = time.perf_counter() - t0
-    traj_ok = (sol.status == st.OK).all(1)
+    traj_ok = (sol.status == Status.SUCCESS).all(1)
     datasets, metrics = {}, {"config": asdict(cfg), "solver": cfg.solver,
                              "solve_seconds": sol.seconds, "compile_seconds": sol.compile_seconds,
                              "solve_wall_seconds_incl_compile": wall,
@@ -217,10 +219,10 @@ def generate(cfg: NaoDataConfig = NaoDataConfig(), progress: bool = True) -> tup
             keep = ok & (np.cumsum(ok) <= cfg.n_traj_per_leg)
         tg = st.StepTargets(*(a[sl] if i != 4 else a for i, a in enumerate(both)))
         sub = st.StepSolution(*(a[sl] if isinstance(a, np.ndarray) else a for a in sol))
-        ds = _dataset(tg, sub, keep)
+        ds = dataset_from_solution(tg, sub, keep)
         datasets[name] = ds
         m = {"n_candidates": n_cand, "n_candidates_ok": int(ok.sum()), "n_kept": ds.n_traj,
-             "frac_poses_ok": float((sub.status == st.OK).mean()),
+             "frac_poses_ok": float((sub.status == Status.SUCCESS).mean()),
              "max_residual": float(ds.residual.max()) if ds.n_traj else 0.0,
              "max_com_err_mm": float(sub.com_err[keep].max() * 1e3) if ds.n_traj else 0.0,
              "step_length_range_m": [float(np.ptp(tg.swing_pos[keep][:, [0, -1], 0], 1).min()),
@@ -295,4 +297,5 @@ def concat(*datasets: NaoDataset) -> NaoDataset:
 
 
 __all__ = ["NaoDataConfig", "NaoDataset", "FORMAT", "VERSION", "generate", "sample_steps",
+           "dataset_from_solution",
            "pose_metrics", "playback", "save_dataset", "load_dataset", "concat"]

@@ -1,4 +1,6 @@
-"""Forward kinematics of the Nao in pure JAX, built from the compiled ``MjModel``'s body frames.
+"""Kinematics of the Nao in pure JAX: the full FK, the leg chain, and support-frame quantities.
+
+Full FK (:func:`make_fk`, :func:`forward_kinematics`), built from the compiled ``MjModel``'s body frames.
 
 For body ``b`` with parent ``p`` (MuJoCo's convention, hinge anchors ``jnt_pos``):
 
@@ -11,10 +13,22 @@ Centre of mass: ``c = sum_b m_b (x_b + R_b ipos_b) / sum_b m_b`` (= ``subtree_co
 
 This unrolled chain (28 bodies) compiles in about a second, much faster than ``mjx.kinematics``,
 and equals C MuJoCo's ``mj_kinematics`` to float64 round-off (see tests/test_nao_kinematics.py).
+
+Leg chain (:func:`leg_fk`): the same maths on the torso and the two legs only (12 bodies; arms
+and head at the hold pose are a constant lump rigidly attached to the torso): the same frames and
+COM, a much smaller program to compile.  It is what the training-data IK (``steps``) and the skill
+task maps (``skills``) differentiate.
+
+Support frame (swing_leg 0 = left swings, support right; 1 = right swings): :func:`swing_support`
+orders the sole frames as (swing, support); :func:`swing_sole_rel` / :func:`com_rel` are the swing
+sole and the COM in the support-sole frame ``S``, ``p^S = R_sup^T (p - p_sup)``, for leg angles
+``q [11]`` with the torso at the origin.  :func:`foot_box_distance` measures a point against a
+sole's collision box.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
@@ -25,6 +39,9 @@ import mujoco
 import numpy as np
 
 from skillgeo._jit import jit
+from skillgeo.robots.nao.constants import FOOT_HALF, FOOT_OFFSET, Z_JOINTS
+from skillgeo.robots.nao.model import default_pose, packaged_model
+from skillgeo.sim.rotations import axis_angle_to_mat, quat_to_mat, rotvec_to_quat
 
 
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)  # mujoco enums do not compare equal to numpy ints
@@ -95,22 +112,6 @@ def kinematic_tree(model: mujoco.MjModel) -> KinematicTree:
     )
 
 
-def quat_to_mat(q: jax.Array) -> jax.Array:
-    """Rotation matrix ``[..., 3, 3]`` of a unit quaternion ``q [..., 4]`` (w, x, y, z)."""
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def axis_angle_to_mat(axis: np.ndarray, angle: jax.Array) -> jax.Array:
-    """Rodrigues: ``R = I + sin(t) K + (1 - cos(t)) K^2`` for a unit ``axis [3]``, scalar angle."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return jnp.eye(3) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
-
-
 def body_frames(tree: KinematicTree, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
     """World positions ``[nbody, 3]`` and rotations ``[nbody, 3, 3]`` of all bodies for ``qpos [nq]``."""
     dtype = qpos.dtype
@@ -154,7 +155,7 @@ def fk_single(tree: KinematicTree, qpos: jax.Array) -> FKResult:
 def make_fk(model: mujoco.MjModel | None = None):
     """Jitted, batched FK ``qpos [..., nq] -> FKResult`` (vmapped over leading dims; differentiable)."""
     if model is None:
-        from skillgeo.robots.nao import load_model
+        from skillgeo.robots.nao.model import load_model
 
         model = load_model()
     tree = kinematic_tree(model)
@@ -184,5 +185,141 @@ def forward_kinematics(qpos) -> FKResult:
     return _default_fk()(qpos)
 
 
+# ----------------------------------------------------------------------------------------------
+# Leg chain
+
+
+@dataclass(frozen=True)
+class LegChain:
+    """Static pieces of the leg-chain FK (numpy), from the packaged model at the hold pose.
+
+    tree: the :class:`KinematicTree`; legs: per leg body in tree order ``(body, parent, z column,
+    joint id)``; m_c, s_c [3]: mass and first moment (torso frame) of the constant lump (torso,
+    arms, head); m_tot: total mass; q0 [nq]: :func:`default_pose` (arms/head at the hold pose).
+    """
+
+    tree: KinematicTree
+    legs: tuple
+    m_c: float
+    s_c: np.ndarray
+    m_tot: float
+    q0: np.ndarray
+
+
+@functools.cache
+def leg_chain() -> LegChain:
+    """The :class:`LegChain` of the packaged model (built on the first call, then shared)."""
+    from skillgeo.robots.nao.constants import JOINT_NAMES, LEG_JOINTS
+
+    model = packaged_model()
+    tree = kinematic_tree(model)
+    q0 = default_pose()
+    # qpos[7:] layout: head (2), left leg (6), right leg (6), arms (12)
+    assert JOINT_NAMES[2:14] == LEG_JOINTS
+    # leg bodies (in tree order) and the z index of their hinge
+    zcol = {n: 6 + i for i, n in enumerate(Z_JOINTS)}
+    zcol["RHipYawPitch"] = zcol["LHipYawPitch"]
+    legs = []
+    for b in range(2, model.nbody):
+        jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, model.body_jntadr[b])
+        if jn in zcol:
+            legs.append((b, int(model.body_parentid[b]), zcol[jn], int(model.body_jntadr[b])))
+    leg_ids = {b for b, *_ in legs}
+    # constant lump (torso + arms + head) in the torso frame, at the hold pose
+    d = mujoco.MjData(model)
+    d.qpos[:] = q0
+    d.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
+    mujoco.mj_kinematics(model, d)
+    lump = [b for b in range(1, model.nbody) if b not in leg_ids]
+    m_c = float(model.body_mass[lump].sum())
+    s_c = sum(model.body_mass[b] * d.xipos[b] for b in lump)
+    return LegChain(tree=tree, legs=tuple(legs), m_c=m_c, s_c=s_c, m_tot=float(model.body_mass.sum()), q0=q0)
+
+
+def leg_fk(z: jax.Array):
+    """Leg-chain FK of ``z [17]`` (torso position [3], torso rotation vector [3], 11 leg angles in
+    :data:`Z_JOINTS` order; RHipYawPitch = LHipYawPitch), arms/head at the hold pose.
+
+    Returns ``(l_pos [3], l_rot [3, 3], r_pos [3], r_rot [3, 3], com [3], torso_rot [3, 3])`` (world):
+    the sole sites, the centre of mass and the torso rotation (same maths as :func:`body_frames`).
+    """
+    pr = leg_chain()
+    tree, dt = pr.tree, z.dtype
+    xt, rt = z[0:3], quat_to_mat(rotvec_to_quat(z[3:6]))
+    xpos, xmat = {1: xt}, {1: rt}
+    first = jnp.zeros(3, dt)
+    for b, p, col, j in pr.legs:
+        x = xpos[p] + xmat[p] @ jnp.asarray(tree.pos[b], dt)
+        r = xmat[p] @ quat_to_mat(jnp.asarray(tree.quat[b], dt))
+        r = r @ axis_angle_to_mat(tree.jnt_axis[j], z[col]).astype(dt)
+        xpos[b], xmat[b] = x, r
+        first = first + tree.mass[b] * (x + r @ jnp.asarray(tree.ipos[b], dt))
+    com = (first + pr.m_c * xt + rt @ jnp.asarray(pr.s_c, dt)) / pr.m_tot
+    soles = []
+    for sid in tree.sites[1:3]:
+        b = tree.site_body[sid]
+        soles.append((xpos[b] + xmat[b] @ jnp.asarray(tree.site_pos[sid], dt), xmat[b]))
+    (lp, lr), (rp, rr) = soles
+    return lp, lr, rp, rr, com, rt
+
+
+# ----------------------------------------------------------------------------------------------
+# Support frame
+
+
+def swing_support(l_pos, l_rot, r_pos, r_rot, swing_leg):
+    """Sole frames ordered by role: ``(swing_pos [3], swing_rot [3, 3], support_pos [3], support_rot
+    [3, 3])`` for ``swing_leg`` 0 (left swings) or 1 (right swings; may be traced)."""
+    left = swing_leg == 0
+    return (jnp.where(left, l_pos, r_pos), jnp.where(left, l_rot, r_rot), jnp.where(left, r_pos, l_pos),
+            jnp.where(left, r_rot, l_rot))
+
+
+def leg_frames(q: jax.Array):
+    """FK of leg angles ``q [11]`` with the torso at the origin, upright (:func:`leg_fk`).
+
+    Returns ``(l_pos [3], l_rot [3, 3], r_pos [3], r_rot [3, 3], com [3])`` in the torso frame.
+    """
+    lp, lr, rp, rr, com, _ = leg_fk(jnp.concatenate([jnp.zeros(6, q.dtype), q]))
+    return lp, lr, rp, rr, com
+
+
+def support_frames(q: jax.Array, swing_leg):
+    """``(swing_pos, swing_rot, support_pos, support_rot, com)`` of leg angles ``q [11]`` (torso frame)."""
+    lp, lr, rp, rr, com = leg_frames(q)
+    return (*swing_support(lp, lr, rp, rr, swing_leg), com)
+
+
+def swing_sole_rel(q: jax.Array, swing_leg) -> jax.Array:
+    """``p_sw^S [3]``: swing sole position in the support-sole frame."""
+    sw_p, _, su_p, su_r, _ = support_frames(q, swing_leg)
+    return su_r.T @ (sw_p - su_p)
+
+
+def com_rel(q: jax.Array, swing_leg) -> jax.Array:
+    """``c^S [3]``: centre of mass in the support-sole frame."""
+    _, _, su_p, su_r, com = support_frames(q, swing_leg)
+    return su_r.T @ (com - su_p)
+
+
+def box_distance(local: jax.Array, half) -> jax.Array:
+    """Distance ``[]`` of a point at ``local [3]`` (box frame, from the box centre) to a box of half
+    sizes ``half [3]`` (0 inside; the gradient is finite everywhere)."""
+    excess = jnp.maximum(jnp.abs(local) - half, 0.0)
+    s = jnp.sum(excess * excess)
+    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+
+
+def foot_box_distance(sole_pos: jax.Array, sole_rot: jax.Array, centre: jax.Array) -> jax.Array:
+    """Distance [] from ``centre [3]`` to the foot collision box of a sole frame (0 inside).
+
+    ``sole_pos [3]``, ``sole_rot [3, 3]``: the sole site; the box is :data:`FOOT_HALF` around
+    :data:`FOOT_OFFSET` in that frame (as ``l_foot``/``r_foot`` in nao.xml).
+    """
+    local = sole_rot.T @ (centre - sole_pos) - jnp.asarray(FOOT_OFFSET, centre.dtype)
+    return box_distance(local, jnp.asarray(FOOT_HALF, centre.dtype))
+
+
 __all__ = ["FKResult", "KinematicTree", "kinematic_tree", "body_frames", "fk_single", "make_fk",
-           "forward_kinematics", "quat_to_mat", "axis_angle_to_mat"]
+           "forward_kinematics", "LegChain", "leg_chain", "leg_fk", "swing_support", "leg_frames",
+           "support_frames", "swing_sole_rel", "com_rel", "box_distance", "foot_box_distance"]

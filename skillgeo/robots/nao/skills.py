@@ -1,7 +1,7 @@
 """Nao skill manifolds: leg swing and weight shift, per leg (paper section IV-B).
 
 Coordinates.  The manifolds live in the 11 independent leg angles ``q [11]`` (order
-:data:`skillgeo.robots.nao.steps.Z_JOINTS`: LHipYawPitch, LHipRoll, ..., LAnkleRoll, RHipRoll, ...,
+:data:`skillgeo.robots.nao.constants.Z_JOINTS`: LHipYawPitch, LHipRoll, ..., LAnkleRoll, RHipRoll, ...,
 RAnkleRoll).  The paper works with the 12 leg/hip DoFs; on the Nao (and in ``nao.xml``)
 RHipYawPitch is tied to LHipYawPitch, so every demonstration lies in the 11-D hyperplane
 ``q_LHYP = q_RHYP`` of the 12-D space.  Learning in 12-D would add one coordinate that carries no
@@ -32,7 +32,7 @@ Both graphs add temporal neighbours (``traj`` ids) and grow the radius until con
 (:func:`skillgeo.neighborhood_graph`).  Defaults follow section IV-B: dimension 4, 20 RBFs,
 500 points from 25 trajectories per manifold (``points_per_phase = 20``).
 
-Dimension selection (:func:`cv_dimension`): K-fold cross-validation over whole trajectories.
+Dimension selection (:func:`skillgeo.manifold.select.cv_dimension`): K-fold cross-validation over whole trajectories.
 For each held-out fold the model is fitted on the other trajectories and scored on the held-out
 trajectories' temporal edges ``(x_k, x_{k+1})`` by the relative tangent reconstruction error
 
@@ -58,7 +58,7 @@ the squared motion and stopped at d=2 on the default data.)
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache, partial
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -66,38 +66,33 @@ import numpy as np
 
 import skillgeo as sg
 from skillgeo._jit import jit
-from skillgeo.robots import nao
 from skillgeo.robots.nao import steps as st
-from skillgeo.robots.nao.kinematics import kinematic_tree
+from skillgeo.robots.nao.constants import NQ, Z_JOINTS, Z_QPOS_IDX
+from skillgeo.robots.nao.kinematics import com_rel, leg_frames, support_frames, swing_sole_rel
+from skillgeo.sim.rotations import mat_to_quat
 
+# leg_frames, swing_sole_rel, com_rel live in skillgeo.robots.nao.kinematics (re-exported here: the
+# skills' task maps are built from them).
 __all__ = [
     "D", "Z_IDX", "SKILLS", "leg_vector", "leg12", "leg_frames", "swing_sole_rel", "com_rel",
     "swing_task", "shift_task", "swing_task_left", "swing_task_right", "shift_task_left",
-    "shift_task_right", "leg_to_qpos", "ctrl_from_qpos_jax", "skill_samples", "SkillSet",
-    "learn_skill", "learn_skills", "cv_dimension", "foot_box_distance", "FOOT_HALF", "FOOT_OFFSET",
+    "shift_task_right", "leg_to_qpos", "skill_samples", "SkillSet",
+    "learn_skill", "learn_skills",
 ]
 
 #: Manifold ambient dimension (11 independent leg angles).
-D = len(st.Z_JOINTS)
+D = len(Z_JOINTS)
 #: qpos addresses [11] of the 11 independent leg angles.
-Z_IDX = nao.qpos_indices(st.Z_JOINTS)
+Z_IDX = Z_QPOS_IDX
 #: Skill names.
 SKILLS = ("swing_left", "swing_right", "shift_left", "shift_right")
-#: Foot collision box (``l_foot``/``r_foot`` in nao.xml): half sizes and centre in the sole frame.
-FOOT_HALF = np.array([0.08, 0.044, 0.005])
-FOOT_OFFSET = np.array([0.02, 0.0, 0.005])
-
-
-@lru_cache(maxsize=1)
-def _tree():
-    return kinematic_tree(nao.load_model())
 
 
 def leg_vector(qpos) -> np.ndarray:
     """The 11 independent leg angles ``[..., 11]`` of full qpos ``[..., 33]``."""
     qpos = np.asarray(qpos)
-    if qpos.shape[-1] != nao.NQ:
-        raise ValueError(f"qpos: expected shape [..., {nao.NQ}], got {qpos.shape}")
+    if qpos.shape[-1] != NQ:
+        raise ValueError(f"qpos: expected shape [..., {NQ}], got {qpos.shape}")
     return qpos[..., Z_IDX]
 
 
@@ -105,40 +100,6 @@ def leg12(q):
     """12 leg angles ``[..., 12]`` in :data:`nao.LEG_JOINTS` order (RHipYawPitch = LHipYawPitch)."""
     q = jnp.asarray(q)
     return jnp.concatenate([q[..., 0:6], q[..., 0:1], q[..., 6:11]], axis=-1)
-
-
-def leg_frames(q: jax.Array):
-    """FK of leg angles ``q [11]`` with the torso at the origin, upright.
-
-    Uses the 12-body leg chain of :mod:`steps` (arms/head a constant lump at the hold pose: the
-    same frames and COM as the full 28-body FK, but a much smaller program to compile).
-
-    Returns ``(l_pos [3], l_rot [3, 3], r_pos [3], r_rot [3, 3], com [3])`` in the torso frame.
-    """
-    lp, lr, rp, rr, com, _ = st._leg_fk(jnp.concatenate([jnp.zeros(6, q.dtype), q]))
-    return lp, lr, rp, rr, com
-
-
-def _sup_sw(q, swing_leg):
-    lp, lr, rp, rr, com = leg_frames(q)
-    left = swing_leg == 0
-    sw_p = jnp.where(left, lp, rp)
-    sw_r = jnp.where(left, lr, rr)
-    su_p = jnp.where(left, rp, lp)
-    su_r = jnp.where(left, rr, lr)
-    return sw_p, sw_r, su_p, su_r, com
-
-
-def swing_sole_rel(q: jax.Array, swing_leg) -> jax.Array:
-    """``p_sw^S [3]``: swing sole position in the support-sole frame (module docstring)."""
-    sw_p, _, su_p, su_r, _ = _sup_sw(q, swing_leg)
-    return su_r.T @ (sw_p - su_p)
-
-
-def com_rel(q: jax.Array, swing_leg) -> jax.Array:
-    """``c^S [3]``: centre of mass in the support-sole frame."""
-    _, _, su_p, su_r, com = _sup_sw(q, swing_leg)
-    return su_r.T @ (com - su_p)
 
 
 def swing_task(q, swing_leg):
@@ -158,21 +119,6 @@ shift_task_left = partial(shift_task, swing_leg=0)
 shift_task_right = partial(shift_task, swing_leg=1)
 
 
-def _mat_to_quat(r: jax.Array) -> jax.Array:
-    """Unit quaternion (w, x, y, z) of a rotation matrix [3, 3] (Shepperd's four branches)."""
-    tr = jnp.trace(r)
-    cands = jnp.stack([
-        jnp.stack([1 + tr, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
-        jnp.stack([r[2, 1] - r[1, 2], 1 + 2 * r[0, 0] - tr, r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
-        jnp.stack([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1 + 2 * r[1, 1] - tr, r[1, 2] + r[2, 1]]),
-        jnp.stack([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1 + 2 * r[2, 2] - tr]),
-    ])
-    k = jnp.argmax(jnp.stack([tr, r[0, 0], r[1, 1], r[2, 2]]))
-    qv = cands[k]
-    qv = qv / jnp.linalg.norm(qv)
-    return qv * jnp.where(qv[0] < 0, -1.0, 1.0)
-
-
 def leg_to_qpos(q: jax.Array, swing_leg, support_xy: jax.Array) -> jax.Array:
     """Full MuJoCo qpos ``[33]`` of leg angles ``q [11]``: support sole flat at ``(x, y, 0)``.
 
@@ -180,32 +126,11 @@ def leg_to_qpos(q: jax.Array, swing_leg, support_xy: jax.Array) -> jax.Array:
     pose is ``R_t = R_s^T`` (sole axes = world axes) and ``p_t = (x, y, 0) - R_t p_s``.
     Arms and head at :data:`nao.HOLD_POSE`.  Vmap for batches.
     """
-    _, _, su_p, su_r, _ = _sup_sw(q, swing_leg)
+    _, _, su_p, su_r, _ = support_frames(q, swing_leg)
     r_t = su_r.T
     p_t = jnp.concatenate([support_xy, jnp.zeros(1, q.dtype)]) - r_t @ su_p
     qpos = st.z_to_qpos(jnp.concatenate([jnp.zeros(6, q.dtype), q]))
-    return qpos.at[0:3].set(p_t).at[3:7].set(_mat_to_quat(r_t))
-
-
-_LEG_IDX = np.asarray(nao.LEG_QPOS_IDX)
-_HOLD_IDX = np.asarray(nao.HOLD_QPOS_IDX)
-
-
-def ctrl_from_qpos_jax(qpos: jax.Array) -> jax.Array:
-    """JAX version of :func:`nao.ctrl_from_qpos`: position targets ``[..., 26]`` of ``qpos [..., 33]``."""
-    return jnp.concatenate([qpos[..., _LEG_IDX], qpos[..., _HOLD_IDX]], axis=-1)
-
-
-def foot_box_distance(sole_pos: jax.Array, sole_rot: jax.Array, centre: jax.Array) -> jax.Array:
-    """Distance [] from ``centre [3]`` to the foot collision box of a sole frame (0 inside).
-
-    ``sole_pos [3]``, ``sole_rot [3, 3]``: the sole site; the box is :data:`FOOT_HALF` around
-    :data:`FOOT_OFFSET` in that frame (as ``l_foot``/``r_foot`` in nao.xml).
-    """
-    local = sole_rot.T @ (centre - sole_pos) - jnp.asarray(FOOT_OFFSET, centre.dtype)
-    excess = jnp.maximum(jnp.abs(local) - jnp.asarray(FOOT_HALF, centre.dtype), 0.0)
-    s = jnp.sum(excess * excess)
-    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+    return qpos.at[0:3].set(p_t).at[3:7].set(mat_to_quat(r_t))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -309,50 +234,3 @@ def _head(ds, n):
               "support_pos", "apex"):
         kw[k] = kw[k][:n]
     return NaoDataset(**kw)
-
-
-def heldout_error(model, X, traj) -> float:
-    """Relative tangent reconstruction error e (module docstring) on the temporal edges of ``X``."""
-    same = traj[1:] == traj[:-1]
-    a, b = X[:-1][same], X[1:][same]
-    mid = jnp.asarray(0.5 * (a + b))
-    delta = jnp.asarray(b - a)
-    P = jax.vmap(sg.projector, in_axes=(None, 0))(model, mid)
-    r = delta - jnp.einsum("eij,ej->ei", P, delta)
-    return float(jnp.sum(r * r) / jnp.sum(delta * delta))
-
-
-def cv_dimension(samples: dict, dims=(1, 2, 3, 4, 5, 6), n_rbf: int = 20, *, key, n_folds: int = 5,
-                 penalty: float = 1.0, floor: float = 1e-6, restarts: int = 4) -> dict:
-    """K-fold (over trajectories) cross-validation of the manifold dimension (module docstring).
-
-    ``samples``: ``X [n, D]``, ``task [n, T]`` (graph task space), ``traj [n]`` (trajectory ids).
-    Chooses the d minimising ``log10(max(e(d), floor)) + penalty * d`` (the smallest on ties).
-    Returns ``{"dims", "heldout_error" [len(dims)] (mean over folds), "heldout_error_std",
-    "train_residual", "score", "penalty", "floor", "rule", "chosen_dim"}``.
-    """
-    X, task, traj = samples["X"], samples["task"], samples["traj"]
-    ids = np.unique(traj)
-    if len(ids) < n_folds:
-        raise ValueError(f"n_folds: {n_folds} folds need >= {n_folds} trajectories, got {len(ids)}")
-    if not (floor > 0 and penalty >= 0):
-        raise ValueError(f"floor must be > 0 and penalty >= 0, got floor={floor}, penalty={penalty}")
-    rng = np.random.default_rng(0)
-    folds = np.array_split(rng.permutation(ids), n_folds)
-    errs = np.zeros((len(dims), n_folds))
-    train = np.zeros((len(dims), n_folds))
-    for f, held in enumerate(folds):
-        te = np.isin(traj, held)
-        tr = ~te
-        edges = sg.neighborhood_graph(X[tr], task=task[tr], traj=traj[tr])
-        for i, d in enumerate(dims):
-            m = sg.fit(X[tr], edges, int(d), n_rbf, key=jax.random.fold_in(key, 100 * f + i),
-                       restarts=restarts, store_paths=False)
-            errs[i, f] = heldout_error(m, X[te], traj[te])
-            train[i, f] = float(m.diagnostics.residual)
-    mean = errs.mean(1)
-    score = np.log10(np.maximum(mean, floor)) + penalty * np.asarray(dims)
-    i = int(np.argmin(score))
-    return dict(dims=[int(d) for d in dims], heldout_error=mean.tolist(), heldout_error_std=errs.std(1).tolist(),
-                train_residual=train.mean(1).tolist(), score=score.tolist(), penalty=penalty, floor=floor,
-                rule=f"argmin log10(max(e, {floor:g})) + {penalty:g} d", chosen_dim=int(dims[i]))

@@ -39,18 +39,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
-from skillgeo.robots import nao
-from skillgeo.robots.nao.kinematics import axis_angle_to_mat, kinematic_tree, quat_to_mat
+from skillgeo.robots.nao.constants import Z_JOINTS, qpos_indices
+from skillgeo.robots.nao.kinematics import leg_chain, leg_fk, swing_support
+from skillgeo.robots.nao.model import joint_limits
+from skillgeo.sim.rotations import rotation_angle_deg, rotvec_to_quat, vee_skew
+from skillgeo.status import Status
 
-#: Leg joints that are unknowns (RHipYawPitch follows LHipYawPitch).
-Z_JOINTS = tuple(n for n in nao.LEG_JOINTS if n != "RHipYawPitch")
+#: Unknowns per pose: torso position (3), torso rotation vector (3), the 11 :data:`Z_JOINTS`.
 NZ = 6 + len(Z_JOINTS)  # 17
-
-# Pose status codes.
-OK = 0
-NOT_CONVERGED = 1  # tolerances not met (e.g. goal out of reach)
-NON_FINITE = 2
-STATUS_NAMES = {OK: "ok", NOT_CONVERGED: "not_converged", NON_FINITE: "non_finite"}
 
 
 @dataclass(frozen=True)
@@ -66,7 +62,7 @@ class Weights:
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Convergence tolerances of a pose (status OK if all hold)."""
+    """Convergence tolerances of a pose (status SUCCESS if all hold, else MAX_ITER)."""
 
     pos: float = 1e-4  # m, swing and support foot positions
     rot_deg: float = 0.05  # deg, foot rotations and torso tilt
@@ -90,7 +86,8 @@ class StepTargets(NamedTuple):
 class StepSolution(NamedTuple):
     """Solved poses of a batch of steps (``B`` trajectories, ``P`` points).
 
-    qpos [B, P, nq]; z [B, P, 17]; status [B, P] (codes above); residual [B, P] (norm of the
+    qpos [B, P, nq]; z [B, P, 17]; status [B, P] int8 (:class:`skillgeo.status.Status`: SUCCESS, MAX_ITER
+    when the tolerances are not met after the iterations, e.g. a goal out of reach, NON_FINITE); residual [B, P] (norm of the
     weighted constraint residuals, regulariser excluded); cost [B, P] (full J); errors: swing_pos,
     support_pos, com [B, P] (m), swing_rot, support_rot, torso_tilt [B, P] (deg); seconds (wall).
     """
@@ -147,52 +144,15 @@ def step_targets(swing_leg, start, goal, apex, support, points_per_phase: int = 
 
 @lru_cache(maxsize=1)
 def _problem():
-    """Static pieces of the IK problem (numpy), computed once from the packaged model.
-
-    Arms and head are at the hold pose, so their mass is a constant lump rigidly attached to the
-    torso: ``m_c``, first moment ``s_c [3]`` (torso frame).  Only torso + two leg chains are
-    differentiated (12 bodies instead of 28: faster compile).
-    """
-    import mujoco
-
-    model = nao.load_model()
-    tree = kinematic_tree(model)
-    lo_j, hi_j = nao.joint_limits(Z_JOINTS)
+    """Static pieces of the IK problem (numpy), computed once from the packaged model: joint-limit
+    box ``lo, hi [17]``, the default unknowns ``z0 [17]`` and pose ``q0 [nq]`` (the leg chain of
+    :func:`skillgeo.robots.nao.kinematics.leg_chain` carries the mass lump)."""
+    lo_j, hi_j = joint_limits(Z_JOINTS)
     lo = np.concatenate([np.full(6, -np.inf), lo_j])
     hi = np.concatenate([np.full(6, np.inf), hi_j])
-    q0 = nao.default_pose()
-    z0 = np.concatenate([q0[:3], np.zeros(3), q0[nao.qpos_indices(Z_JOINTS)]])
-    # qpos[7:] layout: head (2), left leg (6), right leg (6), arms (12)
-    assert nao.JOINT_NAMES[2:14] == nao.LEG_JOINTS
-    # leg bodies (in tree order) and the z index of their hinge
-    zcol = {n: 6 + i for i, n in enumerate(Z_JOINTS)}
-    zcol["RHipYawPitch"] = zcol["LHipYawPitch"]
-    legs = []
-    for b in range(2, model.nbody):
-        jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, model.body_jntadr[b])
-        if jn in zcol:
-            legs.append((b, int(model.body_parentid[b]), zcol[jn], int(model.body_jntadr[b])))
-    leg_ids = {b for b, *_ in legs}
-    # constant lump (torso + arms + head) in the torso frame, at the hold pose
-    d = mujoco.MjData(model)
-    d.qpos[:] = q0
-    d.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
-    mujoco.mj_kinematics(model, d)
-    lump = [b for b in range(1, model.nbody) if b not in leg_ids]
-    m_c = float(model.body_mass[lump].sum())
-    s_c = sum(model.body_mass[b] * d.xipos[b] for b in lump)
-    return dict(tree=tree, lo=lo, hi=hi, z0=z0, q0=q0, legs=tuple(legs), m_c=m_c, s_c=s_c,
-                m_tot=float(model.body_mass.sum()))
-
-
-def rotvec_to_quat(v: jax.Array) -> jax.Array:
-    """Unit quaternion ``[4]`` (w, x, y, z) of a rotation vector ``v [3]`` (smooth at 0)."""
-    th2 = v @ v
-    small = th2 < 1e-12
-    th = jnp.sqrt(jnp.where(small, 1.0, th2))
-    s = jnp.where(small, 0.5 - th2 / 48.0, jnp.sin(th / 2) / th)
-    c = jnp.where(small, 1.0 - th2 / 8.0, jnp.cos(th / 2))
-    return jnp.concatenate([c[None], s * v])
+    q0 = leg_chain().q0
+    z0 = np.concatenate([q0[:3], np.zeros(3), q0[qpos_indices(Z_JOINTS)]])
+    return dict(lo=lo, hi=hi, z0=z0, q0=q0)
 
 
 def z_to_qpos(z: jax.Array) -> jax.Array:
@@ -201,37 +161,9 @@ def z_to_qpos(z: jax.Array) -> jax.Array:
     return jnp.concatenate([z[0:3], rotvec_to_quat(z[3:6]), q0[7:9], z[6:12], z[6:7], z[12:17], q0[21:]])
 
 
-def _vee(r):
-    return 0.5 * jnp.stack([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-
-
-def _leg_fk(z):
-    """Torso rotation, sole frames and COM from ``z`` (same maths as kinematics.body_frames)."""
-    pr = _problem()
-    tree, dt = pr["tree"], z.dtype
-    xt, rt = z[0:3], quat_to_mat(rotvec_to_quat(z[3:6]))
-    xpos, xmat = {1: xt}, {1: rt}
-    first = jnp.zeros(3, dt)
-    for b, p, col, j in pr["legs"]:
-        x = xpos[p] + xmat[p] @ jnp.asarray(tree.pos[b], dt)
-        r = xmat[p] @ quat_to_mat(jnp.asarray(tree.quat[b], dt))
-        r = r @ axis_angle_to_mat(tree.jnt_axis[j], z[col]).astype(dt)
-        xpos[b], xmat[b] = x, r
-        first = first + tree.mass[b] * (x + r @ jnp.asarray(tree.ipos[b], dt))
-    com = (first + pr["m_c"] * xt + rt @ jnp.asarray(pr["s_c"], dt)) / pr["m_tot"]
-    soles = []
-    for sid in tree.sites[1:3]:
-        b = tree.site_body[sid]
-        soles.append((xpos[b] + xmat[b] @ jnp.asarray(tree.site_pos[sid], dt), xmat[b]))
-    (lp, lr), (rp, rr) = soles
-    return lp, lr, rp, rr, com, rt
-
-
 def _frames(z, swing_leg):
-    lp, lr, rp, rr, com, rt = _leg_fk(z)
-    left = swing_leg == 0
-    return (jnp.where(left, lp, rp), jnp.where(left, lr, rr), jnp.where(left, rp, lp),
-            jnp.where(left, rr, lr), com, rt)
+    lp, lr, rp, rr, com, rt = leg_fk(z)
+    return (*swing_support(lp, lr, rp, rr, swing_leg), com, rt)
 
 
 def residuals(z, swing_pos, com_xy, support_pos, swing_leg, w: Weights = Weights()):
@@ -243,19 +175,14 @@ def _residuals_from_frames(z, frames, swing_pos, com_xy, support_pos, w):
     z0 = jnp.asarray(_problem()["z0"], z.dtype)
     sw_p, sw_r, su_p, su_r, com, tr = frames
     return jnp.concatenate([
-        w.pos * (su_p - support_pos), w.rot * _vee(su_r),
-        w.pos * (sw_p - swing_pos), w.rot * _vee(sw_r),
+        w.pos * (su_p - support_pos), w.rot * vee_skew(su_r),
+        w.pos * (sw_p - swing_pos), w.rot * vee_skew(sw_r),
         w.com * (com[:2] - com_xy), w.upright * tr[:2, 2],
         w.reg * (z[6:] - z0[6:]),
     ])
 
 
 N_CONSTRAINT_ROWS = 16
-
-
-def _angle_deg(r):
-    c = jnp.clip((jnp.trace(r) - 1.0) / 2.0, -1.0, 1.0)
-    return jnp.degrees(jnp.arccos(c))
 
 
 def pose_errors(z, swing_pos, com_xy, support_pos, swing_leg, w: Weights = Weights()):
@@ -266,7 +193,7 @@ def pose_errors(z, swing_pos, com_xy, support_pos, swing_leg, w: Weights = Weigh
     r = _residuals_from_frames(z, frames, swing_pos, com_xy, support_pos, w)[:N_CONSTRAINT_ROWS]
     tilt = jnp.degrees(jnp.arccos(jnp.clip(tr[2, 2], -1.0, 1.0)))
     return (jnp.linalg.norm(sw_p - swing_pos), jnp.linalg.norm(su_p - support_pos),
-            jnp.linalg.norm(com[:2] - com_xy), _angle_deg(sw_r), _angle_deg(su_r), tilt,
+            jnp.linalg.norm(com[:2] - com_xy), rotation_angle_deg(sw_r), rotation_angle_deg(su_r), tilt,
             jnp.linalg.norm(r))
 
 
@@ -328,7 +255,7 @@ def _finish(out, tol: Tolerances, seconds: float) -> StepSolution:
     ok = ((e_sw <= tol.pos) & (e_su <= tol.pos) & (e_c <= tol.com)
           & (r_sw <= tol.rot_deg) & (r_su <= tol.rot_deg) & (tilt <= tol.rot_deg))
     finite = np.isfinite(qpos).all(-1) & np.isfinite(cost)
-    status = np.where(~finite, NON_FINITE, np.where(ok, OK, NOT_CONVERGED)).astype(np.int8)
+    status = np.where(~finite, Status.NON_FINITE, np.where(ok, Status.SUCCESS, Status.MAX_ITER)).astype(np.int8)
     return StepSolution(qpos, z, status, res, cost, e_sw, e_su, e_c, r_sw, r_su, tilt, seconds)
 
 
@@ -415,6 +342,6 @@ def solve_scipy(targets: StepTargets, tol: Tolerances = Tolerances(), weights: W
     return _finish(out, tol, seconds)._replace(compile_seconds=t0 - tc)
 
 
-__all__ = ["Z_JOINTS", "NZ", "OK", "NOT_CONVERGED", "NON_FINITE", "STATUS_NAMES", "Weights",
+__all__ = ["Z_JOINTS", "NZ", "Weights",
            "Tolerances", "StepTargets", "StepSolution", "step_targets", "residuals", "pose_errors",
-           "z_to_qpos", "rotvec_to_quat", "solve_jax", "solve_scipy", "N_CONSTRAINT_ROWS"]
+           "z_to_qpos", "solve_jax", "solve_scipy", "N_CONSTRAINT_ROWS"]

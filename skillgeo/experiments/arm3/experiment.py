@@ -7,23 +7,25 @@ on a fine discretisation of the true surface, independently of the learnt model.
 
 Steps: data (100 task points through q*, 900 dense points for the reference
 surface only) -> task-space neighbourhood graph, radius grown until connected ->
-fit the paper's setting (d=2, 10 RBFs) and a cross-validated setting ->
+fit the paper's setting (d=2, 10 RBFs) and a cross-validated setting
+(`skillgeo.manifold.select.cv_rbf_width`) ->
 geodesics between random pairs -> constrained geodesics around no-go patches
 (q* of task points in a disc placed across the unconstrained path) -> metrics
-and figures.
+and figures (`plots`, beside this module).
+
+``run(cfg, ctx) -> metrics``: the experiment contract of `skillgeo.experiments.registry`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import field
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Arm3Config", "run_arm3", "cross_validate"]
+__all__ = ["Arm3Config", "run"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,60 +56,6 @@ class Arm3Config:
     constrained_max_iter: int = field(default=2000, metadata={"range": (1, 100000)})
     true_geodesic_points: int = field(default=128, metadata={"range": (8, 4096)})
     init: str = field(default="graph", metadata={"choices": ("graph", "walk")})
-
-
-def _fk_factory(arm):
-    from skillgeo.robots import planar_arm
-
-    def fk(q):
-        return planar_arm.fk(arm, q)
-
-    return fk
-
-
-def _heldout_residual(model, X, edges):
-    """Relative residual sum min_eps ||H(xbar) eps - Delta||^2 / sum ||Delta||^2 over edges [E, 2]."""
-    from skillgeo.manifold.model import tangent_basis
-
-    Xj = jnp.asarray(X)
-    i, j = edges[:, 0], edges[:, 1]
-    mid = 0.5 * (Xj[i] + Xj[j])
-    Delta = Xj[j] - Xj[i]
-    Q = jax.vmap(tangent_basis, in_axes=(None, 0))(model, mid)
-    r = Delta - jnp.einsum("eDd,ed->eD", Q, jnp.einsum("eDd,eD->ed", Q, Delta))
-    return float(jnp.sum(r**2) / jnp.sum(Delta**2))
-
-
-def cross_validate(X, task, dim, n_rbfs, widths, folds, key, restarts=4, max_iter=100, progress=None):
-    """K-fold CV over (n_rbf, width_scale): fit on the other folds, score the held-out
-    samples' graph edges by the part of each difference the learnt tangent space
-    cannot explain (held-out relative err_M).  Returns (scores [n_rbf, width], best pair)."""
-    import skillgeo as sg
-    from skillgeo.manifold.lsml import FitOptions
-
-    n = len(X)
-    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
-    fold = rng.permutation(n) % folds
-    full_edges = sg.neighborhood_graph(X, task=task)
-    scores = np.zeros((len(n_rbfs), len(widths)))
-    for a, nr in enumerate(n_rbfs):
-        for b, ws in enumerate(widths):
-            errs = []
-            for k in range(folds):
-                tr = np.nonzero(fold != k)[0]
-                if nr > len(tr):
-                    errs.append(np.inf)
-                    continue
-                e_tr = sg.neighborhood_graph(X[tr], task=task[tr])
-                m = sg.fit(X[tr], e_tr, dim, nr, key=jax.random.fold_in(key, k), restarts=restarts,
-                           width_scale=ws, options=FitOptions(max_iter=max_iter), store_paths=False)
-                held = (fold[full_edges[:, 0]] == k) | (fold[full_edges[:, 1]] == k)
-                errs.append(_heldout_residual(m, X, full_edges[held]))
-                if progress is not None:
-                    progress.update(1)
-            scores[a, b] = np.mean(errs)
-    a, b = np.unravel_index(np.argmin(scores), scores.shape)
-    return scores, (int(n_rbfs[a]), float(widths[b]))
 
 
 def _obstacle_case(arm, geo_path, rng, cfg: Arm3Config):
@@ -152,7 +100,7 @@ def _path_metrics(arm, paths):
     }
 
 
-def _evaluate(model, arm, qa, qb, true_len, cfg: Arm3Config, rng, progress):
+def _evaluate(model, arm, qa, qb, true_len, cfg: Arm3Config, rng):
     import skillgeo as sg
     from skillgeo.robots import planar_arm
 
@@ -201,24 +149,23 @@ def _evaluate(model, arm, qa, qb, true_len, cfg: Arm3Config, rng, progress):
     return out, geo, con
 
 
-def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> dict:
-    """Run the experiment into folder `out`; returns metrics (also written by the runner)."""
-    jax.config.update("jax_enable_x64", True)
+def run(cfg: Arm3Config, ctx) -> dict:
+    """Run the experiment into folder ``ctx.out`` (float64: the runner enables it); returns the metrics."""
     import skillgeo as sg
-    from skillgeo.experiments.plots import arm3 as plots
-    from skillgeo.experiments.progress import bar
+    from skillgeo.experiments.arm3 import plots
     from skillgeo.manifold.lsml import FitOptions
+    from skillgeo.manifold.select import cv_rbf_width
     from skillgeo.robots import planar_arm
 
     if len(cfg.link_lengths) != 3 or len(cfg.weights) != 3:
         raise ValueError("arm3.link_lengths and arm3.weights: the arm experiment's ground truth needs 3 links")
     arm = planar_arm.PlanarArm(lengths=cfg.link_lengths, w=cfg.weights)
-    key = jax.random.key(seed)
+    seed, out, key = ctx.seed, ctx.out, ctx.key
     rng = np.random.default_rng(seed)
     metrics: dict = {}
 
     steps = 4 + (cfg.cv_folds * len(cfg.cv_n_rbf) * len(cfg.cv_width_scale) if cfg.cross_validate else 0)
-    with bar(total=steps, desc="arm3", disable=not progress) as pb:
+    with ctx.bar(total=steps, desc="arm3") as pb:
         surf = planar_arm.reference_surface(arm, n_dense=cfg.n_dense, seed=seed, n_data=cfg.n_train)
         X, task = surf.q[: cfg.n_train], surf.x[: cfg.n_train]
         edges, ginfo = sg.neighborhood_graph(X, task=task, return_info=True)
@@ -232,8 +179,8 @@ def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> di
         pb.update(1)
         if cfg.cross_validate:
             pb.set_postfix_str("cross-validation")
-            scores, best = cross_validate(X, task, cfg.dim, cfg.cv_n_rbf, cfg.cv_width_scale, cfg.cv_folds,
-                                          jax.random.fold_in(key, 1), max_iter=cfg.max_iter, progress=pb)
+            scores, best = cv_rbf_width(X, task, cfg.dim, cfg.cv_n_rbf, cfg.cv_width_scale, cfg.cv_folds,
+                                        jax.random.fold_in(key, 1), max_iter=cfg.max_iter, progress=pb)
             settings["cv"] = best
             metrics["cross_validation"] = {
                 "n_rbf": list(cfg.cv_n_rbf), "width_scale": list(cfg.cv_width_scale),
@@ -254,7 +201,7 @@ def run_arm3(cfg: Arm3Config, seed: int, out: Path, progress: bool = True) -> di
         results = {}
         for name, model in models.items():
             sg.save(out / f"model_{name}.npz", model)
-            ev, geo, con = _evaluate(model, arm, qa, qb, true_len, cfg, np.random.default_rng(seed + 1), progress)
+            ev, geo, con = _evaluate(model, arm, qa, qb, true_len, cfg, np.random.default_rng(seed + 1))
             ev["n_rbf"], ev["width_scale"] = settings[name]
             ev["fit"] = {"residual": float(model.diagnostics.residual), "iterations": int(model.diagnostics.n_iter),
                          "restart_errors": np.asarray(model.diagnostics.restart_errors).tolist()}

@@ -1,11 +1,12 @@
-"""Batched MJX rollouts of generated steps: thousands of quasi-static plays in one jitted scan.
+"""Batched MJX rollouts of Nao steps: thousands of quasi-static plays in one jitted scan.
 
 A rollout plays position targets ``targets [P, nu]`` (one per generated pose) on the MJX model:
 the targets are linearly interpolated with ``rows_per_segment`` rows per pose-to-pose segment,
 each row is held for ``n_substeps`` physics steps (time scaling to quasi-static speed: with the
 defaults 5 x 10 x 2 ms = 0.1 s per segment), then the last row is held for ``settle_steps``.  The
 whole batch is ONE ``jax.jit(jax.vmap(lax.scan(...)))``; outcomes are data
-(:class:`RolloutOutcome`), a NaN state gives ``status = 2``, never an exception.
+(:class:`RolloutOutcome`), status :class:`skillgeo.status.Status` SUCCESS (stable), FELL or
+NON_FINITE (a NaN state), never an exception.
 
 Outcomes per rollout (same thresholds as :func:`skillgeo.sim.cpu.rollout_cpu`):
 
@@ -18,27 +19,32 @@ Outcomes per rollout (same thresholds as :func:`skillgeo.sim.cpu.rollout_cpu`):
   foot box (``l_foot``/``r_foot``) to ball-surface distance.
 
 :func:`rollout_sharded` runs the same program with the batch axis sharded over all local devices
-(``Mesh`` + ``NamedSharding``); each device runs the identical per-rollout computation.
+(:func:`skillgeo.shard_batch`); each device runs the identical per-rollout computation.
+
+MJX on CPU needs XLA's Cholesky lowering (see :mod:`skillgeo.sim.jax_compat`): :func:`rollout_batch`
+and :func:`rollout_sharded` call :func:`skillgeo.sim.use_xla_cholesky_on_cpu` (process-wide, from the
+first call on); importing this module changes nothing.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache, partial
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from skillgeo.sim._jax_compat import apply_cholesky_fix
+from skillgeo.parallel import batch_mesh, shard_batch
+from skillgeo.robots.nao.kinematics import box_distance
+from skillgeo.sim.jax_compat import use_xla_cholesky_on_cpu
+from skillgeo.sim.mjx import put_model
+from skillgeo.sim.rotations import tilt_deg
+from skillgeo.status import Status
 
-apply_cholesky_fix()  # CPU hang of batched LAPACK Cholesky inside mjx.step (see _jax_compat)
-
-__all__ = ["RolloutOptions", "RolloutOutcome", "STATUS", "make_mjx_model", "rollout_batch", "rollout_sharded",
+__all__ = ["RolloutOptions", "RolloutOutcome", "make_mjx_model", "rollout_batch", "rollout_sharded",
            "cpu_outcomes", "outcome_dict"]
-
-STATUS = {0: "stable", 1: "fell", 2: "non-finite"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +72,7 @@ class RolloutOptions:
 )
 @dataclasses.dataclass(frozen=True)
 class RolloutOutcome:
-    """Per-rollout outcomes, each [B]: status (STATUS), stable, fell, fell_at (row, -1 never),
+    """Per-rollout outcomes, each [B]: status (:class:`skillgeo.status.Status`: SUCCESS, FELL, NON_FINITE), stable, fell, fell_at (row, -1 never),
     finite, final_height (m), final_tilt_deg, max_tilt_deg, foot_error (m), foot_height (m, swing sole
     z after settling), support_slip (m), ball_min_dist (m, sole point), ball_box_dist (m, foot box),
     ball_contact."""
@@ -87,40 +93,20 @@ class RolloutOutcome:
     ball_contact: jax.Array
 
 
-@lru_cache(maxsize=4)
-def _ids(xml_hash_model):
-    m = xml_hash_model
-    site = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
-    geom = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+def _ids(model: mujoco.MjModel) -> tuple:
+    """Site ids of the soles and geom ids of the foot boxes (a static jit argument)."""
+    site = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n)  # noqa: E731
+    geom = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
     return site("l_sole"), site("r_sole"), geom("l_foot"), geom("r_foot")
 
 
 def make_mjx_model(model: mujoco.MjModel | None = None, dtype=None):
     """``(mjx.Model, MjModel)`` of the Nao (default: the packaged model); floating arrays cast to ``dtype``."""
-    from mujoco import mjx
-
     if model is None:
-        from skillgeo.robots import nao
+        from skillgeo.robots.nao.model import load_model
 
-        model = nao.load_model()
-    mx = mjx.put_model(model)
-    if dtype is not None:
-        mx = jax.tree_util.tree_map(
-            lambda x: x.astype(dtype) if isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating) else x, mx)
-    return mx, model
-
-
-def _tilt_deg(quat):
-    q = quat / jnp.maximum(jnp.linalg.norm(quat), 1e-30)
-    c = jnp.clip(1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2), -1.0, 1.0)
-    return jnp.degrees(jnp.arccos(c))
-
-
-def _box_dist(pos, mat, half, c):
-    local = mat.T @ (c - pos)
-    e = jnp.maximum(jnp.abs(local) - half, 0.0)
-    s = jnp.sum(e * e)
-    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+        model = load_model()
+    return put_model(model, dtype), model
 
 
 def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutOptions, ids):
@@ -157,12 +143,12 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
         ok = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         finite = finite & ok
         h = d.qpos[2]
-        tilt = _tilt_deg(d.qpos[3:7])
+        tilt = tilt_deg(d.qpos[3:7])
         bad = (~ok) | (h < opts.min_height) | (tilt > opts.max_tilt_deg)
         fell_at = jnp.where((fell_at < 0) & bad, i, fell_at)
         slip = jnp.maximum(slip, jnp.linalg.norm(d.site_xpos[su_site][:2] - sup0))
         bd = jnp.linalg.norm(d.site_xpos[sw_site] - centre) - radius
-        bb = _box_dist(d.geom_xpos[sw_geom], d.geom_xmat[sw_geom].reshape(3, 3), half, centre) - radius
+        bb = box_distance(d.geom_xmat[sw_geom].reshape(3, 3).T @ (centre - d.geom_xpos[sw_geom]), half) - radius
         bmin = jnp.minimum(bmin, jnp.where(has_ball & ok, bd, jnp.inf))
         bbox = jnp.minimum(bbox, jnp.where(has_ball & ok, bb, jnp.inf))
         tmax = jnp.maximum(tmax, jnp.where(ok, tilt, jnp.inf))
@@ -176,9 +162,10 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
     stable = finite & ~fell
     sw = d.site_xpos[sw_site]
     foot_err = jnp.linalg.norm(sw[:2] - goal_xy)
-    status = jnp.where(~finite, 2, jnp.where(fell, 1, 0)).astype(jnp.int32)
+    status = jnp.where(~finite, int(Status.NON_FINITE), jnp.where(fell, int(Status.FELL), int(Status.SUCCESS))
+                       ).astype(jnp.int32)
     nanf = lambda x: jnp.where(finite, x, jnp.nan)  # noqa: E731
-    return RolloutOutcome(status, stable, fell, fell_at, finite, nanf(d.qpos[2]), nanf(_tilt_deg(d.qpos[3:7])),
+    return RolloutOutcome(status, stable, fell, fell_at, finite, nanf(d.qpos[2]), nanf(tilt_deg(d.qpos[3:7])),
                           tmax, nanf(foot_err), nanf(sw[2]), nanf(slip), bmin, bbox,
                           has_ball & (bmin < opts.foot_radius))
 
@@ -225,6 +212,7 @@ def rollout_batch(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_xy,
     """
     import time
 
+    use_xla_cholesky_on_cpu()  # CPU hang of batched LAPACK Cholesky inside mjx.step (see sim.jax_compat)
     qpos0, targets, swing_leg, goal_xy, ball = _check(qpos0, targets, swing_leg, goal_xy, ball, model.nq, model.nu)
     dt = mx.body_mass.dtype
     dev = jax.devices()[0]
@@ -249,23 +237,16 @@ def rollout_sharded(mx, model: mujoco.MjModel, qpos0, targets, swing_leg, goal_x
     placed with ``NamedSharding(Mesh(devices, ("batch",)), P("batch"))`` and the model replicated;
     outputs are gathered and un-padded (numpy arrays).
     """
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as PS
+    from jax.sharding import NamedSharding, PartitionSpec as PS
 
+    use_xla_cholesky_on_cpu()  # CPU hang of batched LAPACK Cholesky inside mjx.step (see sim.jax_compat)
     qpos0, targets, swing_leg, goal_xy, ball = _check(qpos0, targets, swing_leg, goal_xy, ball, model.nq, model.nu)
-    devices = list(jax.local_devices() if devices is None else devices)
-    n = len(devices)
-    B = qpos0.shape[0]
-    pad = (-B) % n
-    if pad:
-        rep = lambda a: np.concatenate([a, np.repeat(a[-1:], pad, 0)])  # noqa: E731
-        qpos0, targets, swing_leg, goal_xy, ball = map(rep, (qpos0, targets, swing_leg, goal_xy, ball))
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    shard = lambda a, nd: NamedSharding(mesh, PS("batch", *([None] * (nd - 1))))  # noqa: E731
-    dt = mx.body_mass.dtype
-    put = lambda a, t: jax.device_put(jnp.asarray(a, t), shard(a, np.ndim(a)))  # noqa: E731
+    mesh = batch_mesh(devices)
+    dt = np.dtype(mx.body_mass.dtype)
+    (q, tg, leg, gw, bl), B = shard_batch(mesh, qpos0.astype(dt), targets.astype(dt), swing_leg.astype(np.int32),
+                                          goal_xy.astype(dt), ball.astype(dt))
     mxr = jax.device_put(mx, NamedSharding(mesh, PS()))
-    out = _rollout_jit(mxr, put(qpos0, dt), put(targets, dt), put(swing_leg, jnp.int32), put(goal_xy, dt),
-                       put(ball, dt), opts, _ids(model))
+    out = _rollout_jit(mxr, q, tg, leg, gw, bl, opts, _ids(model))
     return jax.tree_util.tree_map(lambda a: np.asarray(a)[:B], out)
 
 
