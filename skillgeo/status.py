@@ -29,6 +29,7 @@ class Status(enum.IntEnum):
     OUTSIDE_SUPPORT = 4
     FELL = 5
     STALLED = 6
+    OFF_MANIFOLD = 7
 
     @property
     def message(self) -> str:
@@ -42,7 +43,8 @@ _MESSAGES = {
     Status.ENDPOINT_IN_CLEARANCE: "an endpoint lies inside the obstacle clearance: the problem is infeasible",
     Status.OUTSIDE_SUPPORT: "the result lies farther from every training sample than the model's support",
     Status.FELL: "the simulated robot fell (torso too low or tilted)",
-    Status.STALLED: "the safeguard shrank the step to nothing before the stopping test held (a stalled, unconverged path)",
+    Status.STALLED: "the path stopped moving (or the safeguard shrank its step to nothing) before first-order optimality held",
+    Status.OFF_MANIFOLD: "the result lies farther from the learnt manifold (the data anchor, off_manifold) than manifold_tol",
 }
 
 

@@ -17,8 +17,9 @@ Starting from a path q (n points, rest spacing ell), each iteration does, for th
    to this step (faster, but with the same gamma_c it pulls long stretches through the patch:
    measured on the cap, not the default).
 3. Stick: one preconditioned err_M step along the normal space (`skillgeo.geodesics.path.stick_step`),
-   because tangent-space moves leave a curved manifold at second order.  Not in Algorithm 1;
-   without it the path drifts off the manifold.
+   because tangent-space moves leave a curved manifold at second order, then one step onto the
+   data, q_i <- q_i - r(q_i) (`skillgeo.geodesics.anchor`: err_M alone cannot tell the leaves of
+   the tangent field apart).  Not in Algorithm 1; without them the path drifts off the manifold.
 
 Feasibility safeguard (ours): once the path clears every obstacle point, an iteration that
 re-enters the clearance is rejected and the step sizes halve (accepted iterations grow them back);
@@ -39,9 +40,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from skillgeo.geodesics.anchor import ANCHOR_K, AnchorField, anchor_residual, default_manifold_tol, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
 from skillgeo.geodesics.path import (
-    err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
+    clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
 )
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
@@ -92,6 +94,7 @@ class Algorithm1State(NamedTuple):
     data_fields=[
         "path", "length", "converged", "iterations", "status", "min_clearance",
         "constraint_ok", "clearance_radius", "geodesic_length", "max_curvature", "err_manifold", "detour",
+        "off_manifold",
     ],
     meta_fields=[],
 )
@@ -99,13 +102,14 @@ class Algorithm1State(NamedTuple):
 class ConstrainedResult:
     """path [n, D]; length []; converged [] (stopping rule met); iterations [];
     status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping rule held with the path
-    clear and finite and both endpoints inside the data's support; ENDPOINT_IN_CLEARANCE,
-    OUTSIDE_SUPPORT, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
+    clear, finite, within manifold_tol of the data and both endpoints inside the data's support;
+    ENDPOINT_IN_CLEARANCE, OUTSIDE_SUPPORT, OFF_MANIFOLD, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
     unconstrained geodesic (to moves <= 1e-4 of its length; its length within ~1e-4 of the fully
     converged one); max_curvature [] max ||C_i||; err_manifold [];
-    detour [] the start was the graph detour (the geodesic came within the force range)."""
+    detour [] the start was the graph detour (the geodesic came within the force range);
+    off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`)."""
 
     path: jax.Array
     length: jax.Array
@@ -119,6 +123,7 @@ class ConstrainedResult:
     max_curvature: jax.Array
     err_manifold: jax.Array
     detour: jax.Array
+    off_manifold: jax.Array
 
 
 def clearance(path, obstacles, mask) -> jax.Array:
@@ -167,14 +172,16 @@ def forces(path, obstacles, mask, ell, r_inf):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol"],
-    meta_fields=["max_iter", "smoothing", "stick", "precondition"],
+    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "anchor"],
+    meta_fields=["max_iter", "smoothing", "stick", "precondition", "anchor_k"],
 )
 @dataclasses.dataclass(frozen=True)
 class Algorithm1:
     """Algorithm 1 iterations (module docstring).  gamma, gamma_smooth, eta_stick: step sizes of
     the force, curvature and stick updates; tol: converged when clear and the largest point move
-    <= tol * ell (traced).  max_iter, smoothing, stick, precondition: static.
+    <= tol * ell; eta_anchor: the step onto the data after the stick step (issue 16; 0: the
+    paper's loop); manifold_tol; anchor (traced).  max_iter, smoothing, stick, precondition,
+    anchor_k: static.
     y0 of `init`: the start path [n, D]; consts: an `PathConstraints`."""
 
     gamma: jax.Array | float = 0.5
@@ -185,6 +192,14 @@ class Algorithm1:
     smoothing: bool = True
     stick: bool = True
     precondition: bool = False
+    eta_anchor: jax.Array | float = 1.0
+    manifold_tol: jax.Array | float = 0.0
+    anchor: AnchorField | None = None  # the model's `anchor_field` (set by ConstrainedGeodesic.anchored)
+    anchor_k: int = ANCHOR_K
+
+    def manifold_tolerance(self) -> jax.Array:
+        """[] the largest off_manifold of a successful path (<= 0: `anchor.default_manifold_tol`)."""
+        return jnp.where(self.manifold_tol > 0, self.manifold_tol, default_manifold_tol(self.anchor))
 
     def init(self, model: TangentModel, path0: jax.Array, c: PathConstraints) -> Algorithm1State:
         dt = path0.dtype
@@ -208,9 +223,10 @@ class Algorithm1:
                 g = tangential(Q[1:-1], 2.0 * (Linv @ g))
             p = p.at[1:-1].add(scale * self.gamma_smooth * g)
         if self.stick:
-            Qp, Qm = path_frames(model, p)
-            p = stick_step(model, p, Qp, Linv, scale * self.eta_stick, Qm=Qm)
-        return p
+            Q, Qm = path_frames(model, p)
+            p = stick_step(model, p, Q, Linv, scale * self.eta_stick, Qm=Qm)
+        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1], k=self.anchor_k)  # frames from before the stick step
+        return p.at[1:-1].add(-clip_moves(scale * self.eta_anchor * r, p))
 
     def step(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> Algorithm1State:
         p = self.trial(model, s.path, s.scale, c)
@@ -234,9 +250,14 @@ class Algorithm1:
     def finish(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> ConstrainedResult:
         cl = clearance_of(s.path, c)
         ok = cl >= c.clear_r * (1.0 - 1e-9)
-        err = err_manifold(model, s.path)
+        Q, Qm = path_frames(model, s.path)
+        err = err_manifold(model, s.path, Qm)
+        pts = jnp.concatenate([s.path, 0.5 * (s.path[1:] + s.path[:-1])])
+        off = off_manifold(model, self.anchor, pts, jnp.concatenate([Q, Qm]), k=self.anchor_k)
         finite = jnp.all(jnp.isfinite(s.path)) & jnp.isfinite(err) & jnp.isfinite(cl)
-        status = jnp.where(c.infeasible, Status.ENDPOINT_IN_CLEARANCE, jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER))
+        status = jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER)
+        status = jnp.where(off > self.manifold_tolerance(), Status.OFF_MANIFOLD, status)
+        status = jnp.where(c.infeasible, Status.ENDPOINT_IN_CLEARANCE, status)
         status = jnp.where(c.outside, Status.OUTSIDE_SUPPORT, status)
         status = jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)
         return ConstrainedResult(
@@ -252,4 +273,5 @@ class Algorithm1:
             max_curvature=jnp.max(safe_norm(curvature(s.path, c.ell))),
             err_manifold=err,
             detour=c.detour,
+            off_manifold=off,
         )

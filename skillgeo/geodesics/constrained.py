@@ -37,6 +37,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
+from skillgeo.geodesics.anchor import anchor_field
 from skillgeo.geodesics.algorithm1 import (
     Algorithm1, ConstrainedResult, PathConstraints, clearance, clearance_of,
 )
@@ -47,7 +48,7 @@ from skillgeo.geodesics.inputs import (
     check_choice, check_count, check_endpoints, check_number, check_real, concrete_or_traced, guard_reverse_mode, in_dtype,
 )
 from skillgeo.geodesics.path import safe_norm
-from skillgeo.geodesics.stick_shorten import StickShorten, endpoints_outside
+from skillgeo.geodesics.stick_shorten import STICK_SHORTEN_FIELDS, StickShorten, endpoints_outside
 from skillgeo.geodesics.unconstrained import geodesic_path, geodesic_paths, stick_shorten_solver
 from skillgeo.manifold.model import TangentModel
 
@@ -77,7 +78,7 @@ def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
     return jax.lax.scan(one, new, None, length=passes)[0]
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["tol", "eta_stick", "eta_length"], meta_fields=["max_iter"])
+@partial(jax.tree_util.register_dataclass, data_fields=STICK_SHORTEN_FIELDS[0], meta_fields=STICK_SHORTEN_FIELDS[1])
 @dataclasses.dataclass(frozen=True)
 class ClearStickShorten(StickShorten):
     """`StickShorten` that keeps a path clear of obstacles (the detour's tightening, phase 2):
@@ -111,6 +112,14 @@ class ConstrainedGeodesic:
     n_points: int = 32
     init: str = "graph"
 
+    def anchored(self, model: TangentModel) -> "ConstrainedGeodesic":
+        """These settings with the model's `AnchorField` in every solver (once per call, inside the jit)."""
+        if self.algorithm1.anchor is not None:
+            return self
+        field = anchor_field(model)
+        return dataclasses.replace(self, geodesic=self.geodesic.anchored(model, field),
+                                   algorithm1=dataclasses.replace(self.algorithm1, anchor=field))
+
     def coarse(self) -> StickShorten:
         """Phase 1's solver: the geodesic to a coarse tolerance."""
         return dataclasses.replace(self.geodesic, tol=jnp.maximum(self.geodesic.tol, COARSE_TOL))
@@ -118,7 +127,8 @@ class ConstrainedGeodesic:
     def tighten(self) -> ClearStickShorten:
         """Phase 2's detour tightening."""
         g = self.geodesic
-        return ClearStickShorten(jnp.maximum(g.tol, TIGHTEN_TOL), g.eta_stick, g.eta_length, g.max_iter)
+        fields = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
+        return ClearStickShorten(**{**fields, "tol": jnp.maximum(g.tol, TIGHTEN_TOL)})
 
 
 def path_constraints(method: ConstrainedGeodesic, model: TangentModel, geo_length, q_start, q_end, obstacles,
@@ -146,6 +156,7 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
     """One constrained geodesic q_start [D] -> q_end [D] around obstacles [m, D] (mask [m]);
     un-jitted kernel (see `constrained_geodesic`)."""
     mode = "scan" if differentiable else "while"
+    method = method.anchored(model)
     n = method.n_points
     geo = geodesic_path(model, q_start, q_end, method.coarse(), n_points=n, init=method.init,
                         differentiable=differentiable)
@@ -178,6 +189,7 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
     iterations as `constrained_path` per path, with every phase under `staged_while` (a batch pays
     about the mean trip count of each phase, not its slowest path's) and each start phase stepping
     only the paths that use it.  Differentiable: plain vmap."""
+    method = method.anchored(model)
     if differentiable:
         fn = partial(constrained_path, method=method, differentiable=True)
         return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)

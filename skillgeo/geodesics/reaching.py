@@ -26,6 +26,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
+from skillgeo.geodesics.anchor import ANCHOR_K, AnchorField, anchor_field, anchor_residual, default_manifold_tol
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
 from skillgeo.geodesics.path import safe_norm
@@ -48,30 +49,59 @@ def _tangent_move(model, p, v):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["q", "distance", "start", "status", "support_distance"],
+    data_fields=["q", "distance", "start", "status", "support_distance", "off_manifold"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
 class ProjectResult:
     """q [D] on-manifold point; distance [] ||q_in - q||; start [] index of the seed sample;
     status [] int32 (`skillgeo.Status`: NON_FINITE; OUTSIDE_SUPPORT when distance or
-    support_distance exceeds the model's support; else SUCCESS); support_distance [] q to the nearest sample."""
+    support_distance exceeds the model's support; OFF_MANIFOLD when off_manifold exceeds the
+    manifold tolerance; else SUCCESS); support_distance [] q to the nearest sample; off_manifold
+    [] |r(q)| (`skillgeo.geodesics.anchor`)."""
 
     q: jax.Array
     distance: jax.Array
     start: jax.Array
     status: jax.Array
     support_distance: jax.Array
+    off_manifold: jax.Array
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["alpha"], meta_fields=["max_iter"])
+def _anchored(solver, model):
+    """solver with the model's `AnchorField` (once per call, inside the jit)."""
+    return solver if solver.anchor is not None else dataclasses.replace(solver, anchor=anchor_field(model))
+
+
+def _onto_data(solver, model, q):
+    """q [D] moved onto the data's surface by eta_anchor r(q), and |r| there."""
+    q = q - solver.eta_anchor * anchor_residual(model, solver.anchor, q[None], k=solver.anchor_k)[0]
+    return q
+
+
+def _off(solver, model, q):
+    return safe_norm(anchor_residual(model, solver.anchor, q[None], k=solver.anchor_k)[0])
+
+
+def _tolerance(solver):
+    return jnp.where(solver.manifold_tol > 0, solver.manifold_tol, default_manifold_tol(solver.anchor))
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=["alpha", "eta_anchor", "manifold_tol", "anchor"],
+         meta_fields=["max_iter", "anchor_k"])
 @dataclasses.dataclass(frozen=True)
 class Project:
-    """The projection flow (module docstring): step alpha (traced), max_iter steps (static).
+    """The projection flow (module docstring) with a step onto the data after each flow step
+    (eta_anchor r(p), `skillgeo.geodesics.anchor`): step alpha, eta_anchor, manifold_tol (<= 0:
+    the default), anchor (traced); max_iter steps, anchor_k (static).
     y0 of `init`: the seed sample [D]; consts: the point q [D] to project."""
 
     alpha: jax.Array | float = 0.5
     max_iter: int = 60
+    eta_anchor: jax.Array | float = 1.0
+    manifold_tol: jax.Array | float = 0.0
+    anchor: AnchorField | None = None
+    anchor_k: int = ANCHOR_K
 
     def init(self, model, p0, q):
         return p0, jnp.asarray(0)
@@ -80,7 +110,7 @@ class Project:
         p, it = s
         k1 = _tangent_move(model, p, q - p)
         mid = p + 0.5 * self.alpha * k1
-        return p + self.alpha * _tangent_move(model, mid, q - mid), it + 1
+        return _onto_data(self, model, p + self.alpha * _tangent_move(model, mid, q - mid)), it + 1
 
     def terminate(self, model, s, q):
         return s[1] >= self.max_iter
@@ -89,14 +119,17 @@ class Project:
         p = s[0]
         sd = nearest_sample_distance(model, p)
         dist = safe_norm(q - p)
-        finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(dist)
+        off = _off(self, model, p)
+        finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(dist) & jnp.isfinite(off)
         outside = (sd > model.support) | (dist > model.support)
-        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(outside, Status.OUTSIDE_SUPPORT, Status.SUCCESS))
-        return ProjectResult(p, dist, start, status.astype(jnp.int32), sd)
+        status = jnp.where(off > _tolerance(self), Status.OFF_MANIFOLD, Status.SUCCESS)
+        status = jnp.where(~finite, Status.NON_FINITE, jnp.where(outside, Status.OUTSIDE_SUPPORT, status))
+        return ProjectResult(p, dist, start, status.astype(jnp.int32), sd, off)
 
 
 def project_point(model: TangentModel, q: jax.Array, solver: Project = Project()) -> ProjectResult:
     """Project one point q [D] (un-jitted kernel; see `project`), seeded at its nearest sample."""
+    solver = _anchored(solver, model)
     k = jnp.argmin(jnp.sum((model.samples - q) ** 2, axis=1))
     s = solve(solver, model, model.samples[k], q, mode="scan")
     return solver.finish(model, s, q, start=k)
@@ -132,7 +165,7 @@ def _point_array(x, name: str):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["q", "x", "residual", "iterations", "status", "support_distance"],
+    data_fields=["q", "x", "residual", "iterations", "status", "support_distance", "off_manifold"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -140,7 +173,8 @@ class ReachResult:
     """q [D] final pose; x [T] fk(q); residual [] ||fk(q) - x_goal||; iterations [];
     status [] int32 (`skillgeo.Status`: SUCCESS when the residual <= tol with q inside the support;
     MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE (a NaN/inf residual: fk, model or inputs));
-    support_distance [] distance from q to the nearest training sample."""
+    support_distance [] distance from q to the nearest training sample; off_manifold [] |r(q)|
+    (`skillgeo.geodesics.anchor`; OFF_MANIFOLD beyond the manifold tolerance)."""
 
     q: jax.Array
     x: jax.Array
@@ -148,6 +182,7 @@ class ReachResult:
     iterations: jax.Array
     status: jax.Array
     support_distance: jax.Array
+    off_manifold: jax.Array
 
 
 class ReachState(NamedTuple):
@@ -156,12 +191,14 @@ class ReachState(NamedTuple):
     res: jax.Array  # [] ||fk(q) - x_goal||
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["tol", "damping", "max_step", "support"],
-         meta_fields=["fk", "max_iter"])
+@partial(jax.tree_util.register_dataclass,
+         data_fields=["tol", "damping", "max_step", "support", "eta_anchor", "manifold_tol", "anchor"],
+         meta_fields=["fk", "max_iter", "anchor_k"])
 @dataclasses.dataclass(frozen=True)
 class Reach:
     """Damped Gauss-Newton in tangent coordinates (module docstring).  tol, damping (mu), max_step,
-    support: traced []; fk (a hashable JAX function q [D] -> x [T]) and max_iter: static.
+    support, eta_anchor (the step onto the data after each Gauss-Newton step), manifold_tol, anchor:
+    traced; fk (a hashable JAX function q [D] -> x [T]), max_iter, anchor_k: static.
     y0 of `init`: q_start [D]; consts: x_goal [T]."""
 
     fk: Callable
@@ -170,6 +207,10 @@ class Reach:
     max_step: jax.Array | float = 0.1
     support: jax.Array | float = 1.0
     max_iter: int = 100
+    eta_anchor: jax.Array | float = 1.0
+    manifold_tol: jax.Array | float = 0.0
+    anchor: AnchorField | None = None
+    anchor_k: int = ANCHOR_K
 
     def residual(self, q, x_goal):
         return self.fk(q) - x_goal
@@ -191,7 +232,7 @@ class Reach:
     def step(self, model, s: ReachState, x_goal) -> ReachState:
         v = self.direction(model, s.q, x_goal)
         v = self.direction(model, s.q + 0.5 * v, x_goal)  # midpoint: frame taken halfway along the step
-        q = s.q + v
+        q = _onto_data(self, model, s.q + v)
         return ReachState(q, s.it + 1, safe_norm(self.residual(q, x_goal)))
 
     def terminate(self, model, s: ReachState, x_goal):
@@ -199,13 +240,17 @@ class Reach:
 
     def finish(self, model, s: ReachState, x_goal) -> ReachResult:
         sd = nearest_sample_distance(model, s.q)
-        status = jnp.where(~jnp.isfinite(s.res), Status.NON_FINITE, jnp.where(
-            sd > self.support, Status.OUTSIDE_SUPPORT, jnp.where(s.res <= self.tol, Status.SUCCESS, Status.MAX_ITER)))
-        return ReachResult(s.q, self.fk(s.q), s.res, s.it, status.astype(jnp.int32), sd)
+        off = _off(self, model, s.q)
+        status = jnp.where(s.res <= self.tol, Status.SUCCESS, Status.MAX_ITER)
+        status = jnp.where(off > _tolerance(self), Status.OFF_MANIFOLD, status)
+        status = jnp.where(sd > self.support, Status.OUTSIDE_SUPPORT, status)
+        status = jnp.where(jnp.isfinite(s.res) & jnp.isfinite(off), status, Status.NON_FINITE)
+        return ReachResult(s.q, self.fk(s.q), s.res, s.it, status.astype(jnp.int32), sd, off)
 
 
 def reach_pose(model: TangentModel, q_start: jax.Array, x_goal: jax.Array, solver: Reach) -> ReachResult:
     """One reach q_start [D] -> fk(q) = x_goal [T] (un-jitted kernel; see `reach`)."""
+    solver = _anchored(solver, model)
     return solver.finish(model, solve(solver, model, q_start, x_goal), x_goal)
 
 

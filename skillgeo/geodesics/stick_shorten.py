@@ -1,24 +1,40 @@
-"""The stick/shorten solver of geodesics on a learnt manifold (paper section II-B).
+"""The stick/shorten solver of geodesics on a learnt manifold (paper section II-B), anchored to the data.
 
-One iteration, interior points only (endpoints fixed), n points, spacing-free:
+One iteration, interior points only (endpoints fixed):
 
-  stick:   q <- q - eta_M * N (2L)^{-1} N grad err_M(q)      (normal space: back onto the manifold)
+  stick:   q <- q - eta_M * N (2L)^{-1} N grad err_M(q)      (normal space: chords tangent to the model)
+  anchor:  q <- q - eta_A * r(q)                             (normal space: onto the data, `skillgeo.geodesics.anchor`)
   shorten: q <- q - eta_L * P (2L)^{-1} P grad err_length(q)   (tangent space: shorter path)
 
 with err_M(q) = sum_i ||N(qbar_i)(q_{i+1} - q_i)||^2, err_length = sum ||q_i - q_{i-1}||^2,
 P = Q Q^T the learnt tangent projector and N = I - P at each point, and (2L)^{-1} the inverse
 Hessian of err_length (a Sobolev preconditioner: the paper's fixed points, reached in tens
-instead of thousands of iterations).  Each point moves at most half the mean spacing.
+instead of thousands of iterations).  Each point moves at most half the mean spacing.  err_M keeps
+the path consistent with the tangent field; the anchor residual r removes the ambiguity between
+the field's leaves (concentric cylinders share their tangent planes) by tying the path to where
+the samples are.
 
-Safeguard: an iteration that raises err_M above twice the lowest value accepted so far (plus a
-floor 1e-6 L^2), or takes a point farther than `model.support` from every training sample, is
-rejected and both step sizes halve; accepted iterations grow them back (x1.5, capped at the
-requested ones).  This keeps the path from cutting through the ambient space where the model
-extrapolates (e.g. between swiss-roll layers).
+Safeguard: an iteration is rejected, and all step sizes halve, when it raises err_M above twice
+the lowest value accepted so far plus a floor ((n - 1) manifold_tol^2 + 1e-6 L^2: chords whose
+normal parts stay within the manifold tolerance are acceptable), takes a point farther than
+`model.support` from every sample, or takes the path farther from the data (max |r| over its
+points) than both its current distance and manifold_tol.  Accepted iterations grow the steps back
+(x1.5, capped at the requested ones).
 
-Converged: the largest point move of an accepted iteration is <= tol * max(L, 1e-6 support); the
-floor keeps the rounding noise of a (near) zero-length path from counting as motion.  Cost per
-iteration: 2 frame evaluations at 2n - 1 points (the loop carries the frames).
+Stopping and status.  A path is *converged* at first-order optimality on the manifold: the
+tangential part of the length gradient at every interior point, as a turning angle
+||P_i (2 q_i - q_{i-1} - q_{i+1})|| / ell (ell the mean spacing), is <= optimality_tol (default
+0.05 rad: the discrete optimum's turning under the learnt tangents' local errors is 0.002-0.05
+on the cylinder; a stalled detour has 0.3-0.7), off_manifold (max |r| over the points) is
+<= manifold_tol (default `anchor.default_manifold_tol`), and the path is at rest: no point
+moved farther than tol * max(L, 1e-6 support), or `REST_ITERS` accepted iterations in a row did
+not shorten it by more than that.  The
+loop stops there, when it rests without optimality (STALLED), when the safeguard has shrunk the
+steps below 1e-6 (STALLED), or at max_iter; `finish` checks off_manifold again over the points
+and the segment midpoints (OFF_MANIFOLD).  Converged is never true for a stalled or off-manifold path.
+
+Cost per iteration: 2 frame evaluations at 2n - 1 points (the loop carries the frames), one
+[n, N] distance matrix to the samples (support test and anchor) and a top-k per point.
 """
 
 from __future__ import annotations
@@ -30,6 +46,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from skillgeo.geodesics.anchor import (
+    ANCHOR_K, AnchorField, anchor_field, anchor_residual, default_manifold_tol, off_manifold, sample_sq_distances,
+)
 from skillgeo.geodesics.path import (
     clip_moves,
     err_manifold,
@@ -45,15 +64,20 @@ from skillgeo.geodesics.path import (
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
 
-__all__ = ["StickShorten", "GeodesicState", "GeodesicResult", "endpoints_outside", "path_status"]
+__all__ = ["StickShorten", "GeodesicState", "GeodesicResult", "endpoints_outside", "path_status", "path_certificates",
+           "turning", "STICK_SHORTEN_FIELDS"]
 
 
 class GeodesicState(NamedTuple):
     path: jax.Array  # [n, D]
     it: jax.Array  # []
     moved: jax.Array  # [] largest per-point move of the last iteration (inf if rejected)
-    converged: jax.Array  # []
+    rest: jax.Array  # [] that move was <= tol * length: the path stopped moving
+    converged: jax.Array  # [] at rest, first-order optimal and on the manifold
+    best: jax.Array  # [] the shortest accepted length so far
+    since: jax.Array  # [] accepted iterations since it last fell by more than tol * length
     err: jax.Array  # [] reference err_M of the safeguard (the lowest accepted so far)
+    off: jax.Array  # [] max |r| over the path's points
     scale: jax.Array  # [] step-size factor of the safeguard
     Q: jax.Array  # [n, D, d] tangent bases at the path's points
     Qm: jax.Array  # [n-1, D, d] and at its midpoints (carried: 2 frame evaluations per iteration)
@@ -61,15 +85,17 @@ class GeodesicState(NamedTuple):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["path", "length", "converged", "iterations", "status", "err_manifold"],
+    data_fields=["path", "length", "converged", "iterations", "status", "err_manifold", "off_manifold", "optimality"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
 class GeodesicResult:
-    """path [n_points, D] (endpoints exactly q_start, q_end); length []; converged [];
-    iterations []; status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping test held
-    with finite values and both endpoints inside the data's support; STALLED, MAX_ITER,
-    OUTSIDE_SUPPORT, NON_FINITE); converged [] status == SUCCESS; err_manifold [] final err_M."""
+    """path [n_points, D] (endpoints exactly q_start, q_end); length []; converged [] (status == SUCCESS);
+    iterations []; status [] int32 (`skillgeo.Status`: SUCCESS only at first-order optimality with
+    off_manifold <= manifold_tol, finite values and both endpoints inside the data's support;
+    STALLED, OFF_MANIFOLD, MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE); err_manifold [] final err_M;
+    off_manifold [] max |r| over the points and segment midpoints (the data anchor, in the data's
+    units); optimality [] the largest tangential turning angle (rad) at an interior point."""
 
     path: jax.Array
     length: jax.Array
@@ -77,18 +103,56 @@ class GeodesicResult:
     iterations: jax.Array
     status: jax.Array
     err_manifold: jax.Array
+    off_manifold: jax.Array
+    optimality: jax.Array
 
 
-@partial(jax.tree_util.register_dataclass, data_fields=["tol", "eta_stick", "eta_length"], meta_fields=["max_iter"])
+def turning(path: jax.Array, Q: jax.Array) -> jax.Array:
+    """[] max_i ||P_i (2 q_i - q_{i-1} - q_{i+1})|| / ell over the interior points of path [n, D]
+    (frames Q [n, D, d]; ell the mean spacing, floored): the tangential turning angle, zero at a
+    discrete geodesic."""
+    n = path.shape[0]
+    ell = jnp.maximum(path_length(path) / (n - 1), jnp.finfo(path.dtype).tiny)
+    g = tangential(Q[1:-1], 2.0 * path[1:-1] - path[:-2] - path[2:])
+    return jnp.max(safe_norm(g)) / ell
+
+
+REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path is at rest
+
+#: (data, meta) fields of `StickShorten` (and of subclasses that add none)
+STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifold_tol", "optimality_tol", "anchor"],
+                        ["max_iter", "anchor_k"])
+
+
+@partial(jax.tree_util.register_dataclass, data_fields=STICK_SHORTEN_FIELDS[0], meta_fields=STICK_SHORTEN_FIELDS[1])
 @dataclasses.dataclass(frozen=True)
 class StickShorten:
-    """Stick/shorten iterations (module docstring).  tol, eta_stick, eta_length: traced [];
-    max_iter: static.  y0 of `init`: the initial path [n, D]; consts: unused (None)."""
+    """Stick/anchor/shorten iterations (module docstring).  Traced: tol (moves <= tol * length
+    stop the loop), the step sizes eta_stick, eta_length, eta_anchor (0: the paper's loop without
+    the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (rad);
+    static: max_iter, anchor_k; anchor: the model's `AnchorField` (`anchored`).  y0 of `init`: the initial
+    path [n, D]; consts: unused (None)."""
 
     tol: jax.Array | float = 1e-6
     eta_stick: jax.Array | float = 0.5
     eta_length: jax.Array | float = 0.5
     max_iter: int = 300
+    eta_anchor: jax.Array | float = 1.0
+    manifold_tol: jax.Array | float = 0.0
+    optimality_tol: jax.Array | float = 0.05
+    anchor_k: int = ANCHOR_K
+    anchor: AnchorField | None = None  # `anchor.anchor_field(model)` (set by `anchored`)
+
+    def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "StickShorten":
+        """This solver with the model's `AnchorField` (computed unless given or already set): call it
+        inside the jit, once per call, before `solve`."""
+        if self.anchor is not None:
+            return self
+        return dataclasses.replace(self, anchor=anchor_field(model) if field is None else field)
+
+    def manifold_tolerance(self, model: TangentModel) -> jax.Array:
+        """[] the largest off_manifold of a converged path."""
+        return jnp.where(self.manifold_tol > 0, self.manifold_tol, default_manifold_tol(self.anchor))
 
     # hooks of a constrained variant (`skillgeo.geodesics.constrained.ClearStickShorten`)
     def limit(self, old: jax.Array, new: jax.Array, consts) -> jax.Array:
@@ -106,14 +170,18 @@ class StickShorten:
     def init(self, model: TangentModel, path0: jax.Array, consts=None) -> GeodesicState:
         dt = path0.dtype
         Q0, Qm0 = path_frames(model, path0)
-        return GeodesicState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False),
-                             err_manifold(model, path0, Qm0), jnp.asarray(1.0, dt), Q0, Qm0)
+        return GeodesicState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False), jnp.asarray(False),
+                             path_length(path0), jnp.asarray(0), err_manifold(model, path0, Qm0),
+                             off_manifold(model, self.anchor, path0, Q0, k=self.anchor_k),
+                             jnp.asarray(1.0, dt), Q0, Qm0)
 
     def trial(self, model: TangentModel, s: GeodesicState) -> jax.Array:
-        """One stick step then one shorten step from s.path, at the safeguard's scale: [n, D]."""
+        """One stick, one anchor and one shorten step from s.path, at the safeguard's scale: [n, D]."""
         Linv = inv_laplacian(s.path.shape[0], model.theta.dtype)
         p = stick_step(model, s.path, s.Q, Linv, s.scale * self.eta_stick, Qm=s.Qm)
         Q = frames(model, p)
+        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1], k=self.anchor_k)
+        p = p.at[1:-1].add(-clip_moves(s.scale * self.eta_anchor * r, p))
         g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
         g = tangential(Q[1:-1], g)
         return p.at[1:-1].add(-clip_moves(s.scale * self.eta_length * tangential(Q[1:-1], Linv @ g), p))
@@ -124,20 +192,35 @@ class StickShorten:
         e = err_manifold(model, p, Qm)
         L = path_length(p)
         L_ref = jnp.maximum(L, 1e-6 * model.support)  # length scale of the tests, floored
-        inside = jnp.all(support_distance(model, p) <= model.support)
-        ok = (e <= 2.0 * s.err + 1e-6 * L_ref * L_ref) & jnp.isfinite(e) & inside & self.feasible(p, consts)
+        d2 = sample_sq_distances(model, p)
+        inside = jnp.all(jnp.min(d2, axis=1) <= model.support**2)
+        off = off_manifold(model, self.anchor, p, Q, d2, self.anchor_k)
+        tol_m = self.manifold_tolerance(model)
+        floor = 1e-6 * L_ref * L_ref + (p.shape[0] - 1) * tol_m * tol_m
+        ok = ((e <= 2.0 * s.err + floor) & jnp.isfinite(e) & inside & (off <= jnp.maximum(s.off, tol_m))
+              & self.feasible(p, consts))
         keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         scale = jnp.where(ok, jnp.minimum(1.0, 1.5 * s.scale), 0.5 * s.scale)
-        return GeodesicState(keep(p, s.path), s.it + 1, moved, moved <= self.tol * L_ref,
-                             keep(self.reference_err(e, s.err), s.err), scale, keep(Q, s.Q), keep(Qm, s.Qm))
+        # at rest: no point moves, or the length has not fallen by more than tol * L in REST_ITERS
+        # accepted iterations (a limit cycle of the anchor's neighbour switches can keep points
+        # moving by ~1e-3 of the spacing at a constant length)
+        improved = L < s.best - self.tol * L_ref
+        since = jnp.where(ok, jnp.where(improved, 0, s.since + 1), s.since)
+        rest = (moved <= self.tol * L_ref) | (since >= REST_ITERS)
+        optimal = (turning(p, Q) <= self.optimality_tol) & (off <= tol_m)
+        return GeodesicState(keep(p, s.path), s.it + 1, moved, rest, rest & optimal,
+                             jnp.where(ok, jnp.minimum(L, s.best), s.best), since,
+                             keep(self.reference_err(e, s.err), s.err), keep(off, s.off), scale, keep(Q, s.Q),
+                             keep(Qm, s.Qm))
 
     def terminate(self, model: TangentModel, s: GeodesicState, consts=None) -> jax.Array:
-        return s.converged | (s.it >= self.max_iter) | (s.scale < 1e-6)
+        return s.rest | (s.it >= self.max_iter) | (s.scale < 1e-6)
 
     def finish(self, model: TangentModel, s: GeodesicState, consts=None) -> GeodesicResult:
-        err = err_manifold(model, s.path, s.Qm)
-        status = path_status(model, s.path, err, s.converged, s.scale < 1e-6)
+        err, off, opt = path_certificates(model, self.anchor, s.path, s.Q, s.Qm, self.anchor_k)
+        status = path_status(model, s.path, err, s.converged & (off <= self.manifold_tolerance(model)),
+                             s.rest | (s.scale < 1e-6), off > self.manifold_tolerance(model))
         return GeodesicResult(
             path=s.path,
             length=path_length(s.path),
@@ -145,7 +228,18 @@ class StickShorten:
             iterations=s.it,
             status=status,
             err_manifold=err,
+            off_manifold=off,
+            optimality=opt,
         )
+
+
+def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None, k: int = ANCHOR_K):
+    """(err_M [], off_manifold [] over points and midpoints, turning angle []) of path [n, D]
+    (field: `anchor.anchor_field(model)`; frames Q [n, D, d], Qm [n-1, D, d] computed when None)."""
+    if Q is None or Qm is None:
+        Q, Qm = path_frames(model, path)
+    pts = jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
+    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm]), k=k), turning(path, Q)
 
 
 def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:
@@ -153,11 +247,14 @@ def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:
     return jnp.any(support_distance(model, jnp.stack([path[0], path[-1]])) > model.support)
 
 
-def path_status(model: TangentModel, path, err, converged, stalled) -> jax.Array:
+def path_status(model: TangentModel, path, err, converged, stalled, off=None) -> jax.Array:
     """The `Status` [] int32 of a path [n, D] with final err_M err []: NON_FINITE (path or err_M),
-    OUTSIDE_SUPPORT (an endpoint), SUCCESS (converged), STALLED (the safeguard's step shrank to
-    nothing) or MAX_ITER."""
+    OUTSIDE_SUPPORT (an endpoint), SUCCESS (converged), OFF_MANIFOLD (off: beyond manifold_tol),
+    STALLED (stopped moving, or the safeguard's step shrank to nothing) or MAX_ITER."""
     finite = jnp.all(jnp.isfinite(path)) & jnp.isfinite(err)
-    status = jnp.where(converged, Status.SUCCESS, jnp.where(stalled, Status.STALLED, Status.MAX_ITER))
+    status = jnp.where(stalled, Status.STALLED, Status.MAX_ITER)
+    if off is not None:
+        status = jnp.where(off, Status.OFF_MANIFOLD, status)
+    status = jnp.where(converged, Status.SUCCESS, status)
     status = jnp.where(endpoints_outside(model, path), Status.OUTSIDE_SUPPORT, status)
     return jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)

@@ -32,6 +32,7 @@ def geodesic_path(model: TangentModel, q_start: jax.Array, q_end: jax.Array, sol
                   *, n_points: int = 32, init: str = "graph", walk_steps: int = 0,
                   differentiable: bool = False) -> GeodesicResult:
     """One geodesic q_start [D] -> q_end [D] of n_points points (un-jitted kernel; see `geodesic`)."""
+    solver = solver.anchored(model)
     path0 = initial_path(model, q_start, q_end, n_points, init, walk_steps)
     s = solve(solver, model, path0, mode="scan" if differentiable else "while")
     return solver.finish(model, s)
@@ -43,6 +44,7 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     """A batch of geodesics [B, D] -> [B, D] (un-jitted kernel): the per-path loop under
     `staged_while` (stage capacities `sizes`, default per backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`."""
+    solver = solver.anchored(model)
     if differentiable:
         fn = partial(geodesic_path, solver=solver, n_points=n_points, init=init, walk_steps=walk_steps,
                      differentiable=True)

@@ -39,7 +39,8 @@ import numpy as np
 from skillgeo._jit import jit
 from skillgeo.geodesics.inputs import in_dtype
 from skillgeo.geodesics.reaching import Reach, default_max_step, reach_pose
-from skillgeo.geodesics.stick_shorten import StickShorten
+from skillgeo.geodesics.anchor import anchor_field
+from skillgeo.geodesics.stick_shorten import StickShorten, path_certificates
 from skillgeo.geodesics.unconstrained import geodesic_path
 from skillgeo.robots.nao import skills as sk
 from skillgeo.robots.nao.refine import lift_swing
@@ -77,7 +78,7 @@ class StepOptions:
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=["leg", "qpos", "status", "stage", "reach_residual", "support_distance", "swing_status",
-                 "shift_status", "sole", "goal", "start"],
+                 "shift_status", "sole", "goal", "start", "off_manifold"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +89,9 @@ class StepBatch:
     OUTSIDE_SUPPORT or MAX_ITER of the first failing reach, NON_FINITE); stage [B] int32 index into
     :data:`STAGES` of that reach (0 when none failed); reach_residual [B, 3] (start, goal, shift
     goal; m); support_distance [B, 3]; swing_status / shift_status [B] (the geodesics' `Status`);
-    sole [B, P, 3] swing sole in frame S; goal [B, 2], start [B, 2].
+    sole [B, P, 3] swing sole in frame S; goal [B, 2], start [B, 2]; off_manifold [B, 2] the final
+    swing's and weight shift's distance from their manifolds' data (`skillgeo.geodesics.anchor`,
+    max over points and segment midpoints; the swing as lifted).
     """
 
     leg: jax.Array
@@ -102,6 +105,7 @@ class StepBatch:
     sole: jax.Array
     goal: jax.Array
     start: jax.Array
+    off_manifold: jax.Array
 
 
 def default_support_xy(swing_leg: int) -> np.ndarray:
@@ -168,17 +172,19 @@ def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions
     x2 = jnp.concatenate([goal, z, goal])
     tol = jnp.asarray(opts.reach_tol, dt)
     mu = jnp.asarray(1e-6, dt)
-    reach_sw = Reach(swing_fk(leg), tol, mu, planner.swing_step, sw_model.support, opts.reach_iter)
+    field_sw, field_sh = anchor_field(sw_model), anchor_field(sh_model)
+    reach_sw = Reach(swing_fk(leg), tol, mu, planner.swing_step, sw_model.support, opts.reach_iter, anchor=field_sw)
     reach_sh = Reach(shift_fk(leg), jnp.asarray(opts.shift_tol, dt), mu, planner.shift_step, sh_model.support,
-                     opts.reach_iter)
+                     opts.reach_iter, anchor=field_sh)
     r0 = reach_pose(sw_model, sw_model.samples[_nearest(planner.swing_tasks, x0)], x0, reach_sw)
     r1 = reach_pose(sw_model, sw_model.samples[_nearest(planner.swing_tasks, x1)], x1, reach_sw)
     r2 = reach_pose(sh_model, r1.q, x2, reach_sh)
     geo = StickShorten(1e-6, 0.5, 0.5, opts.geo_iter)
-    g1 = geodesic_path(sw_model, r0.q, r1.q, geo, n_points=opts.n_swing)
+    g1 = geodesic_path(sw_model, r0.q, r1.q, geo.anchored(sw_model, field_sw), n_points=opts.n_swing)
     lift = opts.min_apex > 0 and opts.lift_iter > 0
     swing = lift_swing(sw_model, g1.path, leg, opts.min_apex, opts.lift_iter) if lift else g1.path
-    g2 = geodesic_path(sh_model, r1.q, r2.q, geo, n_points=opts.n_shift)
+    g2 = geodesic_path(sh_model, r1.q, r2.q, geo.anchored(sh_model, field_sh), n_points=opts.n_shift)
+    off = jnp.stack([path_certificates(sw_model, field_sw, swing)[1], g2.off_manifold])
     legs = jnp.concatenate([swing, g2.path[1:]])
     qpos = jax.vmap(lambda q: sk.leg_to_qpos(q, leg, support_xy))(legs)
     sole = jax.vmap(lambda q: sk.swing_sole_rel(q, leg))(legs)
@@ -191,7 +197,8 @@ def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions
         failed = (r.status == Status.MAX_ITER) | (r.status == Status.OUTSIDE_SUPPORT)
         status, stage = jnp.where(failed, r.status, status), jnp.where(failed, k, stage)
     status = jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)
-    return StepBatch(legs, qpos, status, stage.astype(jnp.int32), res, sd, g1.status, g2.status, sole, goal, start)
+    return StepBatch(legs, qpos, status, stage.astype(jnp.int32), res, sd, g1.status, g2.status, sole, goal, start,
+                     off)
 
 
 @partial(jit, static_argnames=("opts",))
