@@ -40,7 +40,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from skillgeo.geodesics.anchor import ANCHOR_K, AnchorField, anchor_residual, default_manifold_tol, off_manifold
+from skillgeo.geodesics.anchor import AnchorField, anchor_residual, default_manifold_tol, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
 from skillgeo.geodesics.path import (
     clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
@@ -173,7 +173,7 @@ def forces(path, obstacles, mask, ell, r_inf):
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "anchor"],
-    meta_fields=["max_iter", "smoothing", "stick", "precondition", "anchor_k"],
+    meta_fields=["max_iter", "smoothing", "stick", "precondition"],
 )
 @dataclasses.dataclass(frozen=True)
 class Algorithm1:
@@ -181,7 +181,7 @@ class Algorithm1:
     the force, curvature and stick updates; tol: converged when clear and the largest point move
     <= tol * ell; eta_anchor: the step onto the data after the stick step (issue 16; 0: the
     paper's loop); manifold_tol; anchor (traced).  max_iter, smoothing, stick, precondition,
-    anchor_k: static.
+    static.
     y0 of `init`: the start path [n, D]; consts: an `PathConstraints`."""
 
     gamma: jax.Array | float = 0.5
@@ -195,7 +195,6 @@ class Algorithm1:
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
     anchor: AnchorField | None = None  # the model's `anchor_field` (set by ConstrainedGeodesic.anchored)
-    anchor_k: int = ANCHOR_K
 
     def manifold_tolerance(self) -> jax.Array:
         """[] the largest off_manifold of a successful path (<= 0: `anchor.default_manifold_tol`)."""
@@ -225,7 +224,7 @@ class Algorithm1:
         if self.stick:
             Q, Qm = path_frames(model, p)
             p = stick_step(model, p, Q, Linv, scale * self.eta_stick, Qm=Qm)
-        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1], k=self.anchor_k)  # frames from before the stick step
+        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1])  # frames from before the stick step
         return p.at[1:-1].add(-clip_moves(scale * self.eta_anchor * r, p))
 
     def step(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> Algorithm1State:
@@ -253,7 +252,7 @@ class Algorithm1:
         Q, Qm = path_frames(model, s.path)
         err = err_manifold(model, s.path, Qm)
         pts = jnp.concatenate([s.path, 0.5 * (s.path[1:] + s.path[:-1])])
-        off = off_manifold(model, self.anchor, pts, jnp.concatenate([Q, Qm]), k=self.anchor_k)
+        off = off_manifold(model, self.anchor, pts, jnp.concatenate([Q, Qm]))
         finite = jnp.all(jnp.isfinite(s.path)) & jnp.isfinite(err) & jnp.isfinite(cl)
         status = jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER)
         status = jnp.where(off > self.manifold_tolerance(), Status.OFF_MANIFOLD, status)

@@ -4,11 +4,10 @@ The learnt tangent field alone defines a foliation, not one surface: on a cylind
 planes at radius 0.89 equal those at radius 1, so err_M (section II-B) is small on every concentric
 cylinder and a stick step cannot tell them apart.  The anchor ties a point p to the samples x_i:
 
-    r(p) = sum_i w_i (N(x_i) + N(p)) (p - x_i) / (2 sum_i w_i),    w_i = (1 - ||p - x_i||^2 / R^2)^2,
+    r(p) = sum_i w_i (N(x_i) + N(p)) (p - x_i) / (2 sum_i w_i),    w_i = exp(-||p - x_i||^2 / h^2),
 
-over the k samples nearest p, N = I - Q Q^T the learnt normal projector (at the sample and at p)
-and R the distance to the (k+1)-th nearest sample (each weight falls to zero before its sample
-leaves the neighbour set, so r is continuous in p).  With N(x_i) alone, r is the weighted offset of
+over the training samples, N = I - Q Q^T the learnt normal projector (at the sample and at p) and
+h = `ANCHOR_WIDTH` median sample spacings (r is smooth in p).  With N(x_i) alone, r is the weighted offset of
 p from the samples' tangent planes, the moving-least-squares construction of point-set surfaces
 (Alexa et al., "Computing and rendering point set surfaces", IEEE TVCG 2003; Kolluri, "Provably
 good moving least squares", ACM TALG 2008, whose implicit function is the codimension-1 case), but
@@ -17,12 +16,13 @@ kappa rho^2 / 2 off the surface (rho the neighbours' distance; measured on the a
 farther from the true manifold).  Averaging the normal projectors at both ends of each chord
 (the trapezoid rule, as err_M's midpoint frames) cancels that term: on a circle the residual of an
 on-surface point is O(rho^3).  The normal spaces come from the learnt model, so r works in any
-codimension, and it blends k samples, so one poorly fitted frame does not decide it.
+codimension, and it blends the samples within a few spacings, so one poorly fitted frame does not
+decide it.
 
 `off_manifold` = max |r| over a path's points and segment midpoints, in the data's units, is the
 certificate every path result carries; `default_manifold_tol` is the default threshold.
-Cost per point: a row of the [n, N] distance matrix (shared with the support test), a top-k of
-k + 1, and k projections with the samples' frames (computed once per call, `anchor_field`).
+Cost per point: a row of the [n, N] distance matrix (shared with the support test) and two
+[N d]-long matrix-vector products with the samples' frames (computed once per call, `anchor_field`).
 """
 
 from __future__ import annotations
@@ -35,20 +35,25 @@ import jax.numpy as jnp
 from skillgeo.geodesics.path import frames, normal, safe_norm
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["ANCHOR_K", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field", "anchor_residual", "off_manifold",
+__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field", "anchor_residual", "off_manifold",
            "default_manifold_tol"]
 
-ANCHOR_K = 8  # samples blended into each point's residual
+# the anchor's kernel width: this many median sample spacings (about 10 samples carry the weight of
+# a point in 2-D data; a sample 5 widths farther than the nearest one weighs e^-25 of it)
+ANCHOR_WIDTH = 1.5
 # default manifold_tol: this fraction of the samples' median nearest-neighbour spacing
 MANIFOLD_TOL_FRAC = 0.25
 
 
 class AnchorField(NamedTuple):
     """What the anchor needs of a model, computed once per call (`anchor_field`): frames [N, D, d]
-    the learnt tangent frames at the training samples; spacing [] their median nearest-neighbour distance."""
+    the learnt tangent frames at the training samples; coords [N, d] Q(x_i)^T x_i; spacing [] the
+    samples' median nearest-neighbour distance; width [] the kernel width h."""
 
     frames: jax.Array
+    coords: jax.Array
     spacing: jax.Array
+    width: jax.Array
 
 
 def sample_sq_distances(model: TangentModel, points: jax.Array) -> jax.Array:
@@ -63,35 +68,39 @@ def anchor_field(model: TangentModel) -> AnchorField:
     """The `AnchorField` of a model (N frame evaluations and an [N, N] distance matrix)."""
     X = model.samples
     d2 = sample_sq_distances(model, X) + jnp.where(jnp.eye(X.shape[0], dtype=bool), jnp.inf, 0.0)
-    return AnchorField(frames(model, X), jnp.median(jnp.sqrt(jnp.min(d2, axis=1))))
+    spacing = jnp.median(jnp.sqrt(jnp.min(d2, axis=1)))
+    F = frames(model, X)
+    return AnchorField(F, jnp.sum(F * X[:, :, None], axis=1), spacing, ANCHOR_WIDTH * spacing)
 
 
 def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
-                    d2: jax.Array | None = None, k: int = ANCHOR_K) -> jax.Array:
+                    d2: jax.Array | None = None) -> jax.Array:
     """r(p) [m, D] at points [m, D] (module docstring); field: `anchor_field(model)`; Q [m, D, d]:
-    the learnt frames at the points and d2 [m, N]: `sample_sq_distances`, when already at hand."""
-    X = model.samples
-    k = min(k, X.shape[0] - 1)
+    the learnt frames at the points and d2 [m, N]: `sample_sq_distances`, when already at hand.
+
+    Every sum over the samples is a matrix product (no [m, N, D] tensor): with c_i(p) = Q_i^T p - Q_i^T x_i,
+    sum_i w_i N_i (p - x_i) = (sum_i w_i) p - W X - sum_i w_i Q_i c_i(p)."""
+    X, F = model.samples, field.frames
+    N, D, d = F.shape
     if d2 is None:
         d2 = sample_sq_distances(model, points)
-    neg, idx = jax.lax.top_k(-jax.lax.stop_gradient(d2), k + 1)  # nearest first
-    near = jnp.take_along_axis(d2, idx[:, :k], axis=1)  # [m, k], differentiable in p
-    R2 = jnp.maximum(-neg[:, k:], jnp.finfo(d2.dtype).tiny)  # [m, 1] (k+1)-th nearest
-    w = jnp.square(jnp.maximum(1.0 - near / R2, 0.0)) + jnp.finfo(d2.dtype).eps  # ties at R: equal weights
-    w = w / jnp.sum(w, axis=1, keepdims=True)
-    off = points[:, None, :] - X[idx[:, :k]]  # [m, k, D]
-    Qk = field.frames[idx[:, :k]]  # [m, k, D, d]
-    at_samples = off - jnp.sum(Qk * jnp.sum(Qk * off[..., None], axis=2)[:, :, None, :], axis=3)  # N(x_i) (p - x_i)
+    # Gaussian weights relative to the nearest sample (a point far from all data still has weights)
+    z = (d2 - jax.lax.stop_gradient(jnp.min(d2, axis=1, keepdims=True))) / (field.width * field.width)
+    w = jnp.exp(-z)
+    w = w / jnp.sum(w, axis=1, keepdims=True)  # [m, N]
+    c = w @ X  # [m, D] weighted centroid
+    Fm = F.transpose(1, 0, 2).reshape(D, N * d)  # [D, N d]
+    coords = (points @ Fm).reshape(-1, N, d) - field.coords[None]  # [m, N, d] Q_i^T (p - x_i)
+    at_samples = (points - c) - (w[..., None] * coords).reshape(-1, N * d) @ Fm.T  # sum_i w_i N_i (p - x_i)
     if Q is None:
         Q = frames(model, points)
-    at_point = normal(Q, jnp.sum(w[..., None] * off, axis=1))  # N(p) (p - c(p))
-    return 0.5 * (jnp.sum(w[..., None] * at_samples, axis=1) + at_point)
+    return 0.5 * (at_samples + normal(Q, points - c))  # + N(p) (p - c) = sum_i w_i N(p) (p - x_i)
 
 
 def off_manifold(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
-                 d2: jax.Array | None = None, k: int = ANCHOR_K) -> jax.Array:
+                 d2: jax.Array | None = None) -> jax.Array:
     """[] max |r(p)| over points [m, D] (frames Q [m, D, d] there when at hand)."""
-    return jnp.max(safe_norm(anchor_residual(model, field, points, Q, d2, k)))
+    return jnp.max(safe_norm(anchor_residual(model, field, points, Q, d2)))
 
 
 def default_manifold_tol(field: AnchorField) -> jax.Array:

@@ -26,7 +26,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import ANCHOR_K, AnchorField, anchor_field, anchor_residual, default_manifold_tol
+from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_residual, default_manifold_tol
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
 from skillgeo.geodesics.path import safe_norm
@@ -75,12 +75,12 @@ def _anchored(solver, model):
 
 def _onto_data(solver, model, q):
     """q [D] moved onto the data's surface by eta_anchor r(q), and |r| there."""
-    q = q - solver.eta_anchor * anchor_residual(model, solver.anchor, q[None], k=solver.anchor_k)[0]
+    q = q - solver.eta_anchor * anchor_residual(model, solver.anchor, q[None])[0]
     return q
 
 
 def _off(solver, model, q):
-    return safe_norm(anchor_residual(model, solver.anchor, q[None], k=solver.anchor_k)[0])
+    return safe_norm(anchor_residual(model, solver.anchor, q[None])[0])
 
 
 def _tolerance(solver):
@@ -88,12 +88,12 @@ def _tolerance(solver):
 
 
 @partial(jax.tree_util.register_dataclass, data_fields=["alpha", "eta_anchor", "manifold_tol", "anchor"],
-         meta_fields=["max_iter", "anchor_k"])
+         meta_fields=["max_iter"])
 @dataclasses.dataclass(frozen=True)
 class Project:
     """The projection flow (module docstring) with a step onto the data after each flow step
     (eta_anchor r(p), `skillgeo.geodesics.anchor`): step alpha, eta_anchor, manifold_tol (<= 0:
-    the default), anchor (traced); max_iter steps, anchor_k (static).
+    the default), anchor (traced); max_iter steps (static).
     y0 of `init`: the seed sample [D]; consts: the point q [D] to project."""
 
     alpha: jax.Array | float = 0.5
@@ -101,7 +101,6 @@ class Project:
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
     anchor: AnchorField | None = None
-    anchor_k: int = ANCHOR_K
 
     def init(self, model, p0, q):
         return p0, jnp.asarray(0)
@@ -193,12 +192,12 @@ class ReachState(NamedTuple):
 
 @partial(jax.tree_util.register_dataclass,
          data_fields=["tol", "damping", "max_step", "support", "eta_anchor", "manifold_tol", "anchor"],
-         meta_fields=["fk", "max_iter", "anchor_k"])
+         meta_fields=["fk", "max_iter"])
 @dataclasses.dataclass(frozen=True)
 class Reach:
     """Damped Gauss-Newton in tangent coordinates (module docstring).  tol, damping (mu), max_step,
     support, eta_anchor (the step onto the data after each Gauss-Newton step), manifold_tol, anchor:
-    traced; fk (a hashable JAX function q [D] -> x [T]), max_iter, anchor_k: static.
+    traced; fk (a hashable JAX function q [D] -> x [T]), max_iter: static.
     y0 of `init`: q_start [D]; consts: x_goal [T]."""
 
     fk: Callable
@@ -210,7 +209,6 @@ class Reach:
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
     anchor: AnchorField | None = None
-    anchor_k: int = ANCHOR_K
 
     def residual(self, q, x_goal):
         return self.fk(q) - x_goal
