@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import (
-    ANCHOR_K, AnchorField, anchor_field, anchor_residual, default_manifold_tol, off_manifold, sample_sq_distances,
+    AnchorField, anchor_field, anchor_residual, default_manifold_tol, off_manifold, sample_sq_distances,
 )
 from skillgeo.geodesics.path import (
     clip_moves,
@@ -121,7 +121,7 @@ REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path 
 
 #: (data, meta) fields of `StickShorten` (and of subclasses that add none)
 STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifold_tol", "optimality_tol", "anchor"],
-                        ["max_iter", "anchor_k"])
+                        ["max_iter"])
 
 
 @partial(jax.tree_util.register_dataclass, data_fields=STICK_SHORTEN_FIELDS[0], meta_fields=STICK_SHORTEN_FIELDS[1])
@@ -130,7 +130,7 @@ class StickShorten:
     """Stick/anchor/shorten iterations (module docstring).  Traced: tol (moves <= tol * length
     stop the loop), the step sizes eta_stick, eta_length, eta_anchor (0: the paper's loop without
     the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (rad);
-    static: max_iter, anchor_k; anchor: the model's `AnchorField` (`anchored`).  y0 of `init`: the initial
+    static: max_iter; anchor: the model's `AnchorField` (`anchored`).  y0 of `init`: the initial
     path [n, D]; consts: unused (None)."""
 
     tol: jax.Array | float = 1e-6
@@ -140,7 +140,6 @@ class StickShorten:
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
     optimality_tol: jax.Array | float = 0.05
-    anchor_k: int = ANCHOR_K
     anchor: AnchorField | None = None  # `anchor.anchor_field(model)` (set by `anchored`)
 
     def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "StickShorten":
@@ -172,7 +171,7 @@ class StickShorten:
         Q0, Qm0 = path_frames(model, path0)
         return GeodesicState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False), jnp.asarray(False),
                              path_length(path0), jnp.asarray(0), err_manifold(model, path0, Qm0),
-                             off_manifold(model, self.anchor, path0, Q0, k=self.anchor_k),
+                             off_manifold(model, self.anchor, path0, Q0),
                              jnp.asarray(1.0, dt), Q0, Qm0)
 
     def trial(self, model: TangentModel, s: GeodesicState) -> jax.Array:
@@ -180,7 +179,7 @@ class StickShorten:
         Linv = inv_laplacian(s.path.shape[0], model.theta.dtype)
         p = stick_step(model, s.path, s.Q, Linv, s.scale * self.eta_stick, Qm=s.Qm)
         Q = frames(model, p)
-        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1], k=self.anchor_k)
+        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1])
         p = p.at[1:-1].add(-clip_moves(s.scale * self.eta_anchor * r, p))
         g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
         g = tangential(Q[1:-1], g)
@@ -194,7 +193,7 @@ class StickShorten:
         L_ref = jnp.maximum(L, 1e-6 * model.support)  # length scale of the tests, floored
         d2 = sample_sq_distances(model, p)
         inside = jnp.all(jnp.min(d2, axis=1) <= model.support**2)
-        off = off_manifold(model, self.anchor, p, Q, d2, self.anchor_k)
+        off = off_manifold(model, self.anchor, p, Q, d2)
         tol_m = self.manifold_tolerance(model)
         floor = 1e-6 * L_ref * L_ref + (p.shape[0] - 1) * tol_m * tol_m
         ok = ((e <= 2.0 * s.err + floor) & jnp.isfinite(e) & inside & (off <= jnp.maximum(s.off, tol_m))
@@ -218,7 +217,7 @@ class StickShorten:
         return s.rest | (s.it >= self.max_iter) | (s.scale < 1e-6)
 
     def finish(self, model: TangentModel, s: GeodesicState, consts=None) -> GeodesicResult:
-        err, off, opt = path_certificates(model, self.anchor, s.path, s.Q, s.Qm, self.anchor_k)
+        err, off, opt = path_certificates(model, self.anchor, s.path, s.Q, s.Qm)
         status = path_status(model, s.path, err, s.converged & (off <= self.manifold_tolerance(model)),
                              s.rest | (s.scale < 1e-6), off > self.manifold_tolerance(model))
         return GeodesicResult(
@@ -233,13 +232,13 @@ class StickShorten:
         )
 
 
-def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None, k: int = ANCHOR_K):
+def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None):
     """(err_M [], off_manifold [] over points and midpoints, turning angle []) of path [n, D]
     (field: `anchor.anchor_field(model)`; frames Q [n, D, d], Qm [n-1, D, d] computed when None)."""
     if Q is None or Qm is None:
         Q, Qm = path_frames(model, path)
     pts = jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
-    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm]), k=k), turning(path, Q)
+    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm])), turning(path, Q)
 
 
 def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:
