@@ -22,10 +22,10 @@ points) than both its current distance and manifold_tol.  Accepted iterations gr
 (x1.5, capped at the requested ones).
 
 Stopping and status.  A path is *converged* at first-order optimality on the manifold: the
-tangential part of the length gradient at every interior point, as a turning angle
-||P_i (2 q_i - q_{i-1} - q_{i+1})|| / ell (ell the mean spacing), is <= optimality_tol (default
-0.05 rad: the discrete optimum's turning under the learnt tangents' local errors is 0.002-0.05
-on the cylinder; a stalled detour has 0.3-0.7), off_manifold (max |r| over the points) is
+tangential part of the length gradient, as the largest move of a full (unit, unclipped)
+preconditioned shorten step relative to the length (`turning`), is <= optimality_tol (default
+1e-2: a length excess of order 1e-4; measured at the optimum 1e-4 to 7e-3 on the cylinder and
+the 4-D product of circles, 0.05 on a stalled cylinder path 1.5% too long), off_manifold (max |r| over the points) is
 <= manifold_tol (default `anchor.default_manifold_tol`), and the path is at rest: no point
 moved farther than tol * max(L, 1e-6 support), or `REST_ITERS` accepted iterations in a row did
 not shorten it by more than that.  The
@@ -95,7 +95,8 @@ class GeodesicResult:
     off_manifold <= manifold_tol, finite values and both endpoints inside the data's support;
     STALLED, OFF_MANIFOLD, MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE); err_manifold [] final err_M;
     off_manifold [] max |r| over the points and segment midpoints (the data anchor, in the data's
-    units); optimality [] the largest tangential turning angle (rad) at an interior point."""
+    units); optimality [] the first-order optimality measure (`turning`: the largest move of a full
+    preconditioned shorten step, relative to the length)."""
 
     path: jax.Array
     length: jax.Array
@@ -108,13 +109,16 @@ class GeodesicResult:
 
 
 def turning(path: jax.Array, Q: jax.Array) -> jax.Array:
-    """[] max_i ||P_i (2 q_i - q_{i-1} - q_{i+1})|| / ell over the interior points of path [n, D]
-    (frames Q [n, D, d]; ell the mean spacing, floored): the tangential turning angle, zero at a
-    discrete geodesic."""
+    """[] first-order optimality of path [n, D] (frames Q [n, D, d]): the largest point move of a full
+    Sobolev length step, max_i ||P_i ((2L)^{-1} P g)_i|| / L with g_i = 2 (2 q_i - q_{i-1} - q_{i+1})
+    the gradient of err_length: the distance to the discrete geodesic in the H^1 sense, relative to
+    the path length (its length excess is of order its square).  Zero at a discrete geodesic; unlike a
+    per-point turning angle it weighs a slow bend of the whole path, which costs length, above a
+    sub-spacing zig-zag, which hardly does."""
     n = path.shape[0]
-    ell = jnp.maximum(path_length(path) / (n - 1), jnp.finfo(path.dtype).tiny)
-    g = tangential(Q[1:-1], 2.0 * path[1:-1] - path[:-2] - path[2:])
-    return jnp.max(safe_norm(g)) / ell
+    L = jnp.maximum(path_length(path), jnp.finfo(path.dtype).tiny)
+    g = tangential(Q[1:-1], 2.0 * (2.0 * path[1:-1] - path[:-2] - path[2:]))
+    return jnp.max(safe_norm(tangential(Q[1:-1], inv_laplacian(n, path.dtype) @ g))) / L
 
 
 REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path is at rest
@@ -139,7 +143,7 @@ class StickShorten:
     max_iter: int = 300
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
-    optimality_tol: jax.Array | float = 0.05
+    optimality_tol: jax.Array | float = 1e-2
     anchor: AnchorField | None = None  # `anchor.anchor_field(model)` (set by `anchored`)
 
     def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "StickShorten":
