@@ -100,7 +100,7 @@ def test_gradient_wrt_obstacles_matches_finite_differences(cap_model, patch_case
 
     a0 = 0.01
     g = jax.grad(length)(a0)
-    h = 1e-5
+    h = 1e-6  # the anchored path's length has a kink within 1e-5 of a0 (FD there: -0.627 vs -0.605)
     fd = (length(a0 + h) - length(a0 - h)) / (2 * h)
     assert np.isfinite(float(g))
     # piecewise smooth (the set of in-range obstacle points changes): 1% agreement

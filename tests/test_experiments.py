@@ -189,6 +189,7 @@ def nao_tiny_run(tmp_path_factory):
     return m, out
 
 
+@pytest.mark.slow  # compiles dominate: 5-7 minutes on 2 cores, beyond the default run's budget
 @pytest.mark.timeout(900)
 def test_nao_walk_tiny_data_learn_cv(nao_tiny_run):
     m, _ = nao_tiny_run
@@ -202,6 +203,7 @@ def test_nao_walk_tiny_data_learn_cv(nao_tiny_run):
     assert cv["heldout_error"][1] < cv["heldout_error"][0]  # a larger tangent space explains more
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_nao_walk_tiny_steps_obstacles_mjx(nao_tiny_run):
     m, out = nao_tiny_run

@@ -40,7 +40,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from skillgeo.geodesics.anchor import AnchorField, anchor_residual, default_manifold_tol, off_manifold
+from skillgeo.geodesics.anchor import AnchorField, anchor_step, manifold_tolerance, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
 from skillgeo.geodesics.path import (
     clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
@@ -198,7 +198,7 @@ class Algorithm1:
 
     def manifold_tolerance(self) -> jax.Array:
         """[] the largest off_manifold of a successful path (<= 0: `anchor.default_manifold_tol`)."""
-        return jnp.where(self.manifold_tol > 0, self.manifold_tol, default_manifold_tol(self.anchor))
+        return manifold_tolerance(self.manifold_tol, self.anchor)
 
     def init(self, model: TangentModel, path0: jax.Array, c: PathConstraints) -> Algorithm1State:
         dt = path0.dtype
@@ -224,8 +224,8 @@ class Algorithm1:
         if self.stick:
             Q, Qm = path_frames(model, p)
             p = stick_step(model, p, Q, Linv, scale * self.eta_stick, Qm=Qm)
-        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1])  # frames from before the stick step
-        return p.at[1:-1].add(-clip_moves(scale * self.eta_anchor * r, p))
+        step = anchor_step(model, self.anchor, p[1:-1], Q[1:-1])  # frames from before the stick step
+        return p.at[1:-1].add(clip_moves(scale * self.eta_anchor * step, p))
 
     def step(self, model: TangentModel, s: Algorithm1State, c: PathConstraints) -> Algorithm1State:
         p = self.trial(model, s.path, s.scale, c)

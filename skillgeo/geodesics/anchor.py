@@ -35,8 +35,8 @@ import jax.numpy as jnp
 from skillgeo.geodesics.path import frames, normal, safe_norm
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field", "anchor_residual", "off_manifold",
-           "default_manifold_tol"]
+__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field", "anchor_residual", "anchor_step", "off_manifold",
+           "default_manifold_tol", "manifold_tolerance"]
 
 # the anchor's kernel width: this many median sample spacings (about 10 samples carry the weight of
 # a point in 2-D data; a sample 5 widths farther than the nearest one weighs e^-25 of it)
@@ -97,10 +97,25 @@ def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, 
     return 0.5 * (at_samples + normal(Q, points - c))  # + N(p) (p - c) = sum_i w_i N(p) (p - x_i)
 
 
+def anchor_step(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
+                d2: jax.Array | None = None) -> jax.Array:
+    """[m, D] the move onto the data: -N(p) r(p), normal to the learnt tangent space at p (frames
+    Q [m, D, d]), so it leaves the tangential position (a task-space residual, the path's spacing)
+    to the other updates."""
+    if Q is None:
+        Q = frames(model, points)
+    return -normal(Q, anchor_residual(model, field, points, Q, d2))
+
+
 def off_manifold(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
                  d2: jax.Array | None = None) -> jax.Array:
     """[] max |r(p)| over points [m, D] (frames Q [m, D, d] there when at hand)."""
     return jnp.max(safe_norm(anchor_residual(model, field, points, Q, d2)))
+
+
+def manifold_tolerance(manifold_tol, field: AnchorField) -> jax.Array:
+    """[] manifold_tol when positive, else `default_manifold_tol(field)`."""
+    return jnp.where(manifold_tol > 0, manifold_tol, default_manifold_tol(field))
 
 
 def default_manifold_tol(field: AnchorField) -> jax.Array:

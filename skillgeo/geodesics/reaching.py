@@ -26,7 +26,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_residual, default_manifold_tol
+from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_residual, anchor_step, manifold_tolerance
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
 from skillgeo.geodesics.path import safe_norm
@@ -74,9 +74,8 @@ def _anchored(solver, model):
 
 
 def _onto_data(solver, model, q):
-    """q [D] moved onto the data's surface by eta_anchor r(q), and |r| there."""
-    q = q - solver.eta_anchor * anchor_residual(model, solver.anchor, q[None])[0]
-    return q
+    """q [D] moved onto the data's surface: eta_anchor times the anchor step (normal to the tangent space)."""
+    return q + solver.eta_anchor * anchor_step(model, solver.anchor, q[None])[0]
 
 
 def _off(solver, model, q):
@@ -84,7 +83,7 @@ def _off(solver, model, q):
 
 
 def _tolerance(solver):
-    return jnp.where(solver.manifold_tol > 0, solver.manifold_tol, default_manifold_tol(solver.anchor))
+    return manifold_tolerance(solver.manifold_tol, solver.anchor)
 
 
 @partial(jax.tree_util.register_dataclass, data_fields=["alpha", "eta_anchor", "manifold_tol", "anchor"],
@@ -228,9 +227,10 @@ class Reach:
         return ReachState(q_start, jnp.asarray(0), safe_norm(self.residual(q_start, x_goal)))
 
     def step(self, model, s: ReachState, x_goal) -> ReachState:
-        v = self.direction(model, s.q, x_goal)
-        v = self.direction(model, s.q + 0.5 * v, x_goal)  # midpoint: frame taken halfway along the step
-        q = _onto_data(self, model, s.q + v)
+        q = _onto_data(self, model, s.q)  # onto the data first: the Gauss-Newton step then fixes the task residual
+        v = self.direction(model, q, x_goal)
+        v = self.direction(model, q + 0.5 * v, x_goal)  # midpoint: frame taken halfway along the step
+        q = q + v
         return ReachState(q, s.it + 1, safe_norm(self.residual(q, x_goal)))
 
     def terminate(self, model, s: ReachState, x_goal):

@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import (
-    AnchorField, anchor_field, anchor_residual, default_manifold_tol, off_manifold, sample_sq_distances,
+    AnchorField, anchor_field, anchor_step, manifold_tolerance, off_manifold, sample_sq_distances,
 )
 from skillgeo.geodesics.path import (
     clip_moves,
@@ -133,7 +133,7 @@ STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifo
 class StickShorten:
     """Stick/anchor/shorten iterations (module docstring).  Traced: tol (moves <= tol * length
     stop the loop), the step sizes eta_stick, eta_length, eta_anchor (0: the paper's loop without
-    the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (rad);
+    the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (`turning`);
     static: max_iter; anchor: the model's `AnchorField` (`anchored`).  y0 of `init`: the initial
     path [n, D]; consts: unused (None)."""
 
@@ -155,7 +155,7 @@ class StickShorten:
 
     def manifold_tolerance(self, model: TangentModel) -> jax.Array:
         """[] the largest off_manifold of a converged path."""
-        return jnp.where(self.manifold_tol > 0, self.manifold_tol, default_manifold_tol(self.anchor))
+        return manifold_tolerance(self.manifold_tol, self.anchor)
 
     # hooks of a constrained variant (`skillgeo.geodesics.constrained.ClearStickShorten`)
     def limit(self, old: jax.Array, new: jax.Array, consts) -> jax.Array:
@@ -183,8 +183,8 @@ class StickShorten:
         Linv = inv_laplacian(s.path.shape[0], model.theta.dtype)
         p = stick_step(model, s.path, s.Q, Linv, s.scale * self.eta_stick, Qm=s.Qm)
         Q = frames(model, p)
-        r = anchor_residual(model, self.anchor, p[1:-1], Q[1:-1])
-        p = p.at[1:-1].add(-clip_moves(s.scale * self.eta_anchor * r, p))
+        step = anchor_step(model, self.anchor, p[1:-1], Q[1:-1])
+        p = p.at[1:-1].add(clip_moves(s.scale * self.eta_anchor * step, p))
         g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
         g = tangential(Q[1:-1], g)
         return p.at[1:-1].add(-clip_moves(s.scale * self.eta_length * tangential(Q[1:-1], Linv @ g), p))
