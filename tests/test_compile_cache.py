@@ -21,7 +21,9 @@ from benchmarks.cache_probe import two_processes  # noqa: E402
 def test_second_process_reads_every_program_from_cache(tmp_path):
     r = two_processes(tmp_path / "jax_cache")
     first, second = r["first"], r["second"]
-    assert first["cache_misses"] > 0 and first["cache_hits"] == 0, first
+    # (a program whose HLO a process compiles twice, e.g. an eager op under two precision contexts,
+    # is a hit the second time even in the first process)
+    assert first["cache_misses"] > 0, first
     assert second["cache_misses"] == 0, second
-    assert second["cache_hits"] == first["cache_misses"], r
+    assert second["cache_hits"] == first["n_compiles"], r
     assert second["length"] == first["length"]  # same programs, same result

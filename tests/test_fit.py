@@ -1,5 +1,7 @@
 """LSML fit against analytic tangent spaces (plane, cylinder, spherical cap, swiss roll)."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,7 +9,8 @@ import pytest
 from scipy.linalg import subspace_angles
 
 import skillgeo as sg
-from skillgeo.manifold.lsml import FitOptions
+from skillgeo.manifold import lsml
+from skillgeo.manifold.lsml import FitOptions, eps_step, theta_step
 
 
 def _angles_deg(model, X, T_true):
@@ -62,8 +65,6 @@ def test_eps_step_matches_scipy_lstsq(cap_model, cap_data):
     """The eps-step is a ridge least-squares problem: compare with scipy.linalg.lstsq."""
     from scipy.linalg import lstsq
 
-    from skillgeo.manifold.lsml import _eps_step
-
     X, _ = cap_data
     rng = np.random.default_rng(3)
     i, j = rng.integers(0, len(X), (2, 30))
@@ -71,7 +72,7 @@ def test_eps_step_matches_scipy_lstsq(cap_model, cap_data):
     Phi = jax.vmap(lambda x: sg.manifold.model.features(cap_model, x))(jnp.asarray(mid))
     Delta = jnp.asarray(X[j] - X[i])
     lam = 1e-3
-    eps = np.asarray(_eps_step(cap_model.theta, Phi, Delta, lam))
+    eps = np.asarray(eps_step(cap_model.theta, Phi, Delta, lam))
     for k in range(30):
         H = np.asarray(sg.tangent(cap_model, jnp.asarray(mid[k])))
         A = np.vstack([H, np.sqrt(lam) * np.eye(2)])
@@ -83,14 +84,12 @@ def test_theta_step_matches_scipy_lstsq():
     """The theta-step normal equations against a dense scipy least-squares solve."""
     from scipy.linalg import lstsq
 
-    from skillgeo.manifold.lsml import _theta_step
-
     rng = np.random.default_rng(4)
     E, f, d, D = 40, 5, 2, 3
     Phi, eps, Delta = rng.normal(size=(E, f)), rng.normal(size=(E, d)), rng.normal(size=(E, D))
     R = rng.normal(size=(f * d, f * d))
     reg = R @ R.T * 0.1
-    theta = np.asarray(_theta_step(jnp.asarray(eps), jnp.asarray(Phi), jnp.asarray(Delta), jnp.asarray(reg)))
+    theta = np.asarray(theta_step(jnp.asarray(eps), jnp.asarray(Phi), jnp.asarray(Delta), jnp.asarray(reg)))
     Z = (Phi[:, :, None] * eps[:, None, :]).reshape(E, f * d)
     L = np.linalg.cholesky(reg)
     A = np.vstack([Z, L.T])
@@ -99,13 +98,51 @@ def test_theta_step_matches_scipy_lstsq():
         np.testing.assert_allclose(theta[:, r, :].ravel(), sol, rtol=1e-7, atol=1e-9)
 
 
+def _lsml_objective_np(model, opts):
+    """The LSML objective of lsml's docstring at the fitted Theta, in numpy (an independent
+    implementation: the alignment term summed edge by edge, not through the Kronecker form),
+    with eps at its exact minimiser for that Theta (the last half-step of every alternation)."""
+    X, E = np.asarray(model.samples), np.asarray(model.edges)
+    c, w, th = np.asarray(model.centres), float(model.width), np.asarray(model.theta)
+
+    def H(x):  # [n, D] -> [n, D, d], normalised RBFs
+        lg = -0.5 * np.sum((x[:, None, :] - c[None]) ** 2, axis=-1) / w**2
+        phi = np.exp(lg - lg.max(axis=1, keepdims=True))
+        return np.einsum("nk,kDd->nDd", phi / phi.sum(axis=1, keepdims=True), th)
+
+    xi, xj = X[E[:, 0]], X[E[:, 1]]
+    Delta = xj - xi
+    s2 = np.mean(np.sum(Delta**2, axis=1))
+    Hm = H(0.5 * (xi + xj))
+    d = th.shape[2]
+    eps = np.stack([np.linalg.solve(h.T @ h + opts.lam_eps * np.eye(d), h.T @ b) for h, b in zip(Hm, Delta)])
+    data = np.sum((np.einsum("eDd,ed->eD", Hm, eps) - Delta) ** 2)
+    return (data + opts.lam_eps * np.sum(eps**2) + opts.lam_align * s2 * np.sum((H(xi) - H(xj)) ** 2)
+            + opts.lam_theta * s2 * np.sum(th**2)), data, np.sum(Delta**2)
+
+
 def test_alternation_decreases_objective(cap_data):
+    """objective_history is the full LSML objective (data + all three regularisers) and every
+    alternation (two exact block minimisations) does not raise it.  Regularisers 100x the
+    defaults so that they carry weight in L (about a third of it here)."""
     X, _ = cap_data
-    m = sg.fit(X[:200], sg.neighborhood_graph(X[:200]), 2, 10, key=jax.random.key(5), restarts=2,
-               options=FitOptions(tol=0.0, max_iter=30))
-    h = np.asarray(m.diagnostics.err_history)
-    assert int(m.diagnostics.n_iter) == 30 and np.all(np.isfinite(h))
-    assert m.diagnostics.restart_errors.shape == (2,)
+    opts = FitOptions(lam_eps=0.1, lam_align=0.1, lam_theta=1e-3, tol=0.0, max_iter=30)
+    m = sg.fit(X[:200], sg.neighborhood_graph(X[:200]), 2, 10, key=jax.random.key(5), restarts=2, options=opts)
+    dg = m.diagnostics
+    L, rel = np.asarray(dg.objective_history), np.asarray(dg.err_history)
+    assert int(dg.n_iter) == 30 and L.shape == (30,) and np.all(np.isfinite(L)) and np.all(np.isfinite(rel))
+    assert dg.restart_errors.shape == (2,)
+    # non-increasing up to float64 rounding of L: a rise of more than 1e-12 relative fails
+    rises = np.diff(L) / L[1:]
+    assert np.all(rises <= 1e-12), f"objective rose by {rises.max():.3g} (relative) at alternation {rises.argmax() + 1}"
+    assert L[-1] < 0.9 * L[0]  # and it did move
+    # the kept restart is the one of lowest final objective, and its history ends at that value
+    assert L[-1] == float(np.min(dg.restart_errors))
+    # it is the documented objective, recomputed independently at the fitted model
+    L_np, data_np, total = _lsml_objective_np(m, opts)
+    np.testing.assert_allclose(L[-1], L_np, rtol=1e-9)
+    np.testing.assert_allclose(rel[-1], data_np / total, rtol=1e-9)
+    assert L_np > 1.2 * data_np  # the regularisers are a real part of what is checked
 
 
 def test_same_key_same_model(cap_data):
@@ -118,16 +155,53 @@ def test_same_key_same_model(cap_data):
 
 
 def test_tangent_no_recompile_and_vmap(cap_model):
+    """The kernels are un-jitted; under the caller's jit a new point or a new model of the same
+    shapes reuses the compiled program (the model's arrays are traced data, only `normalized`
+    and `max_hops` are static)."""
+    traces = []
+
+    @jax.jit
+    def H(model, x):
+        traces.append(1)  # runs once per trace, i.e. once per compiled program
+        return sg.tangent(model, x)
+
     x = jnp.array([0.1, 0.2, 0.97])
-    sg.tangent(cap_model, x)
-    n0 = sg.tangent._cache_size()
-    sg.tangent(cap_model, x + 0.01)
-    assert sg.tangent._cache_size() == n0
+    H0 = H(cap_model, x)
+    H(cap_model, x + 0.01)
+    other = dataclasses.replace(cap_model, theta=2.0 * cap_model.theta, centres=cap_model.centres + 0.01)
+    H1 = H(other, x)
+    assert len(traces) == 1
+    assert not np.allclose(np.asarray(H1), np.asarray(H0))  # the new model's values were used
+    H(dataclasses.replace(cap_model, max_hops=cap_model.max_hops + 1), x)
+    assert len(traces) == 2  # same shapes, but a static field is part of the program
     Hs = jax.vmap(sg.tangent, in_axes=(None, 0))(cap_model, jnp.stack([x, x]))
     assert Hs.shape == (2, 3, 2)
     P = sg.projector(cap_model, x)
     np.testing.assert_allclose(P @ P, P, atol=1e-10)
     np.testing.assert_allclose(P, P.T, atol=1e-12)
+
+
+def test_similar_graphs_share_one_fit_program(cap_data, monkeypatch):
+    """fit pads the edge arrays to a multiple of 512: two graphs with different edge counts hand
+    `als_restarts` (the jitted program) identical shapes, so the second fit compiles nothing."""
+    X, _ = cap_data
+    seen = []
+    original = lsml.als_restarts
+
+    def spy(*args):
+        seen.append(tuple((np.shape(a), getattr(a, "dtype", type(a))) for a in args))
+        return original(*args)
+
+    monkeypatch.setattr(lsml, "als_restarts", spy)
+    n_edges = []
+    for n in (150, 170):
+        E = sg.neighborhood_graph(X[:n])
+        n_edges.append(len(E))
+        sg.fit(X[:n], E, 2, 6, key=jax.random.key(0), restarts=2, options=FitOptions(max_iter=3))
+    padded = -(-n_edges[0] // 512) * 512
+    assert n_edges[0] != n_edges[1] and -(-n_edges[1] // 512) * 512 == padded  # (801, 841 edges)
+    assert len(seen) == 2 and seen[0] == seen[1]
+    assert seen[0][1][0] == (padded, 6)  # Phi [E padded, f]
 
 
 def test_tangent_gradient_matches_finite_differences(cap_model):
@@ -170,6 +244,16 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     np.testing.assert_array_equal(np.asarray(sg.tangent(m2, x)), np.asarray(sg.tangent(cap_model, x)))
     np.testing.assert_array_equal(np.asarray(m2.pred), np.asarray(cap_model.pred))
     assert m2.max_hops == cap_model.max_hops
+    np.testing.assert_array_equal(np.asarray(m2.diagnostics.objective_history),
+                                  np.asarray(cap_model.diagnostics.objective_history))
+    # a version-1 file written before objective_history was recorded still loads (NaN history)
+    data = dict(np.load(p))
+    del data["diag_objective_history"]
+    older = tmp_path / "older.npz"
+    np.savez(older, **data)
+    m3 = sg.load(older)
+    assert np.all(np.isnan(np.asarray(m3.diagnostics.objective_history)))
+    assert m3.diagnostics.objective_history.shape == cap_model.diagnostics.err_history.shape
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

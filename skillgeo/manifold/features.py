@@ -79,12 +79,21 @@ def kmeans(X: np.ndarray, k: int, rng: np.random.Generator, iters: int = 100) ->
 def choose_centres(
     X: np.ndarray, n_rbf: int, rng: np.random.Generator, width_scale: float = 2.0
 ) -> tuple[np.ndarray, float]:
-    """RBF centres [n_rbf, D] (k-means of X) and width (see module docstring)."""
+    """RBF centres [n_rbf, D] (k-means of X) and width (see module docstring).
+
+    Raises ValueError for a width_scale that is not a finite positive number, and when the
+    width comes out 0 (the samples, or most centres, coincide) instead of clamping it."""
+    ws = float(width_scale)
+    if not (np.isfinite(ws) and ws > 0):
+        raise ValueError(f"width_scale: must be a finite positive number, got {width_scale!r}")
     centres = kmeans(X, n_rbf, rng)
     if n_rbf == 1:
-        spread = float(np.sqrt(np.mean(np.sum((X - centres[0]) ** 2, axis=1))))
-        return centres, width_scale * max(spread, 1e-12)
-    dc = np.sqrt(np.sum((centres[:, None] - centres[None]) ** 2, axis=-1))
-    np.fill_diagonal(dc, np.inf)
-    width = width_scale * float(np.median(dc.min(axis=1)))
-    return centres, max(width, 1e-12)
+        width = ws * float(np.sqrt(np.mean(np.sum((X - centres[0]) ** 2, axis=1))))
+    else:
+        dc = np.sqrt(np.sum((centres[:, None] - centres[None]) ** 2, axis=-1))
+        np.fill_diagonal(dc, np.inf)
+        width = ws * float(np.median(dc.min(axis=1)))
+    if not (np.isfinite(width) and width > 0):
+        raise ValueError(f"n_rbf: the RBF width came out {width:g} (most of the {n_rbf} centres coincide); "
+                         f"use fewer RBFs or pass width=")
+    return centres, width

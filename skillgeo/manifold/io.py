@@ -2,13 +2,21 @@
 
 Format (version 1): an uncompressed npz holding `format` ("skillgeo.TangentModel"),
 `version` (1), the model arrays, its static fields and its diagnostics.  Files are
-written atomically (temporary file in the same folder, then rename).
+written atomically (temporary file `.tmp-<host>-<pid>-*.npz` in the same folder, then
+rename) with the permissions the umask gives a new file; a save also removes temporary
+files that killed saves left in that folder (those of dead processes on this host, and
+unattributable ones older than `STALE_TMP_S`).  Optional keys (`OPTIONAL_DIAG`, added
+within version 1) load as NaN when absent.  Models with non-finite parameters are refused
+both ways (`save` and `load` raise ValueError).
 """
 
 from __future__ import annotations
 
 import os
+import re
+import socket
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 
@@ -17,21 +25,93 @@ import numpy as np
 
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
 
-__all__ = ["save", "load", "FORMAT", "VERSION"]
+__all__ = ["save", "load", "FORMAT", "VERSION", "OPTIONAL_DIAG", "STALE_TMP_S"]
 
 FORMAT = "skillgeo.TangentModel"
 VERSION = 1
 _ARRAYS = ("theta", "centres", "width", "samples", "edges", "support")
+_FINITE = ("theta", "centres", "width", "samples", "support")  # parameters that must be finite
 _DIAG = ("err_history", "restart_errors", "n_iter", "residual")
+# diagnostics written since they were recorded; older version-1 files lack them: NaN like err_history
+OPTIONAL_DIAG = ("objective_history",)
+STALE_TMP_S = 3600.0  # a temporary file with no live owner we can identify is stale after this long
+_TMP = re.compile(r"^\.tmp-(?:(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-)?[A-Za-z0-9_]*\.npz$")
+
+
+def _non_finite(arrays: dict) -> list[str]:
+    """'name (k of n)' for each parameter array holding NaN/inf."""
+    bad = []
+    for k in _FINITE:
+        a = np.asarray(arrays[k])
+        if not np.issubdtype(a.dtype, np.number):
+            bad.append(f"{k} (dtype {a.dtype})")
+            continue
+        k_bad = int(a.size - np.count_nonzero(np.isfinite(a)))
+        if k_bad:
+            bad.append(f"{k} ({k_bad} of {a.size})")
+    return bad
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname())
+
+
+def _umask() -> int:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)  # no os.getumask before Python 3.13: read by setting, then restore
+    os.umask(mask)
+    return mask
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. PermissionError: it exists, owned by someone else
+        return True
+    return True
+
+
+def _clean_stale_tmp(folder: Path) -> None:
+    """Remove temporary files of killed saves in `folder` (module docstring); never raises."""
+    host, now = _host(), time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for e in entries:
+        m = _TMP.match(e.name)
+        if m is None or not e.is_file(follow_symlinks=False):
+            continue
+        try:
+            if m.group("pid") is not None and m.group("host") == host:
+                stale = int(m.group("pid")) != os.getpid() and not _pid_alive(int(m.group("pid")))
+            else:
+                stale = now - e.stat(follow_symlinks=False).st_mtime > STALE_TMP_S
+            if stale:
+                os.unlink(e.path)
+        except OSError:
+            pass
 
 
 def save(path, model: TangentModel) -> Path:
-    """Write `model` to `path` (.npz is appended when missing); returns the path."""
+    """Write `model` to `path` (.npz is appended when missing); returns the path.
+
+    Raises ValueError (naming `model`) when the model's parameters are not finite."""
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_name(path.name + ".npz")
     data = {k: np.asarray(getattr(model, k)) for k in _ARRAYS}
-    data.update({f"diag_{k}": np.asarray(getattr(model.diagnostics, k)) for k in _DIAG})
+    bad = _non_finite(data)
+    if bad:
+        raise ValueError(f"model: refusing to save a model with non-finite parameters: {', '.join(bad)}")
+    data.update({f"diag_{k}": np.asarray(getattr(model.diagnostics, k)) for k in (*_DIAG, *OPTIONAL_DIAG)})
     data["has_pred"] = np.asarray(model.pred is not None)
     if model.pred is not None:
         data["pred"] = np.asarray(model.pred)
@@ -40,8 +120,10 @@ def save(path, model: TangentModel) -> Path:
     data["format"] = np.asarray(FORMAT)
     data["version"] = np.asarray(VERSION)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+    _clean_stale_tmp(path.parent)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".tmp-{_host()}-{os.getpid()}-", suffix=".npz")
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; a saved model gets the umask's mode
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **data)
         os.replace(tmp, path)
@@ -52,20 +134,49 @@ def save(path, model: TangentModel) -> Path:
     return path
 
 
+def _resolve(path: Path) -> Path:
+    """`path`, or `path` + ".npz" when only that exists (what `save(path)` wrote)."""
+    if not path.exists() and path.suffix != ".npz":
+        alt = path.with_name(path.name + ".npz")
+        if alt.exists():
+            return alt
+    return path
+
+
 def load(path) -> TangentModel:
-    """Read a model written by `save`; a corrupt, foreign or newer file raises ValueError."""
-    path = Path(path)
+    """Read a model written by `save` (`load("m")` reads m.npz when m does not exist).
+
+    A corrupt, foreign or newer file, or one with non-finite parameters, raises ValueError
+    naming the file; a missing one FileNotFoundError."""
+    path = _resolve(Path(path))
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        z = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a skillgeo model file") from None
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+        raise ValueError(f"{path}: not a readable skillgeo model file ({e})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: not a skillgeo model file (a single .npy array, expected the .npz "
+                         f"archive that skillgeo.save writes)")
+    try:
+        with z:
+            data = {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
         raise ValueError(f"{path}: not a readable skillgeo model file ({e})") from None
     fmt = str(data.get("format", ""))
     if fmt != FORMAT:
         raise ValueError(f"{path}: not a skillgeo model file (format {fmt!r}, expected {FORMAT!r})")
-    version = int(data.get("version", -1))
+    if "version" not in data:
+        raise ValueError(f"{path}: corrupt model file, missing 'version'")
+    raw = data["version"]
+    try:
+        version = int(str(raw.item())) if raw.ndim == 0 else None
+    except ValueError:
+        version = None
+    if version is None:
+        raise ValueError(f"{path}: invalid model file version {raw!r} (expected the integer {VERSION})")
     if version != VERSION:
         raise ValueError(f"{path}: model file version {version}, this skillgeo reads version {VERSION}")
     missing = [k for k in (*_ARRAYS, *(f"diag_{k}" for k in _DIAG), "normalized", "max_hops") if k not in data]
@@ -74,10 +185,17 @@ def load(path) -> TangentModel:
     has_pred = bool(data.get("has_pred", False))
     if has_pred and "pred" not in data:
         raise ValueError(f"{path}: corrupt model file, missing 'pred'")
-    diag = FitDiagnostics(**{k: jnp.asarray(data[f"diag_{k}"]) for k in _DIAG})
     theta = data["theta"]
     if theta.ndim != 3 or data["centres"].ndim != 2 or data["centres"].shape[1] != theta.shape[1]:
         raise ValueError(f"{path}: corrupt model file, inconsistent shapes")
+    bad = _non_finite(data)
+    if bad:
+        raise ValueError(f"{path}: model has non-finite parameters: {', '.join(bad)}")
+    diag = {k: jnp.asarray(data[f"diag_{k}"]) for k in _DIAG}
+    for k in OPTIONAL_DIAG:
+        key = f"diag_{k}"
+        diag[k] = jnp.asarray(data[key]) if key in data else jnp.full_like(diag["err_history"], jnp.nan)
+    diag = FitDiagnostics(**diag)
     return TangentModel(
         theta=jnp.asarray(theta),
         centres=jnp.asarray(data["centres"]),

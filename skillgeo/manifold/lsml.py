@@ -10,7 +10,7 @@ Delta_ij = x_j - x_i, features Phi_ij = phi(xbar_ij) [f], the objective is
                   + lam_theta * s2 * ||Theta||^2                         (tangents cannot blow up)
 
 with s2 = mean ||Delta||^2 making the regularisers scale-free.  Each
-subproblem is a linear least-squares problem:
+subproblem is a linear least-squares problem (`eps_step`, `theta_step`):
 
   eps-step (all edges at once, vmap):  eps_ij = (H^T H + lam_eps I)^{-1} H^T Delta_ij,  H = H(xbar_ij)
   theta-step (closed form): H(x) eps = (Phi(x) (x) eps)^T Theta_r for every output row r, so with
@@ -18,14 +18,24 @@ subproblem is a linear least-squares problem:
       (Z^T Z + lam_align s2 (G (x) I_d) + lam_theta s2 I) Theta_r = Z^T Delta_r   for r = 1..D,
       one (f d) x (f d) system shared by all D rows.
 
-Every alternation lowers L.  Initialisation ("projected frames"): local PCA of
-the edge differences, weighted by each feature, gives the tangent space T_k at
-every centre; restart r starts from Theta_k = P_{T_k} B_r, a random global frame
-B_r [D, d] projected on every local tangent space, so its bases are already
-aligned between neighbouring centres (plain ALS from unaligned random Theta
-crawls: the gauge between centres is a slow mode).  Restarts run in parallel
-under vmap and the one with the lowest final L is kept; each stops when the
-relative improvement of L falls under `tol` or at `max_iter`.
+Every alternation lowers L (`FitDiagnostics.objective_history` records it).
+Initialisation ("projected frames"): local PCA of the edge differences, weighted
+by each feature, gives the tangent space T_k at every centre; restart r starts
+from Theta_k = P_{T_k} B_r, a random global frame B_r [D, d] projected on every
+local tangent space, so its bases are already aligned between neighbouring
+centres (plain ALS from unaligned random Theta crawls: the gauge between centres
+is a slow mode).  Restarts run in parallel under vmap (`als_restarts`) and the
+one with the lowest final L is kept; each stops when the relative improvement of
+L falls under `tol` or at `max_iter`.
+
+Numerics.  The theta-step's normal matrix squares the condition number of the feature
+design Phi, which overlapping normalised RBFs make large (cond(Phi) ~ 1e4); float32 cannot
+factor the result, so `fit` then runs the same alternation in whitened feature coordinates
+(`_whitening`: an exact change of variables Theta = T Psi with Phi T orthonormal).  Centres and
+initial frames are drawn in float64 whatever jax_enable_x64 says, so a key gives the same model
+in float32 and float64 (tangent projectors agree to ~1e-5).  `fit` refuses degenerate settings
+(identical samples, more RBFs than distinct samples, non-positive widths, a non-key `key`) and
+never returns non-finite parameters: it raises a ValueError saying what to change.
 """
 
 from __future__ import annotations
@@ -36,15 +46,23 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import shortest_path
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.manifold.features import choose_centres, rbf_features
+from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
 
-__all__ = ["fit", "FitOptions", "shortest_path_predecessors"]
+__all__ = [
+    "fit",
+    "FitOptions",
+    "ALSState",
+    "als",
+    "als_restarts",
+    "eps_step",
+    "objective",
+    "theta_step",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,17 +76,37 @@ class FitOptions:
     max_iter: int = 100
 
 
-class _ALSState(NamedTuple):
-    theta: jax.Array  # [f, D, d]
-    eps: jax.Array  # [E, d]
-    loss: jax.Array  # []
-    prev_loss: jax.Array  # []
-    it: jax.Array  # []
-    history: jax.Array  # [max_iter]
+class ALSState(NamedTuple):
+    """State of one LSML restart (`als`); batched over restarts by `als_restarts`.
+
+    theta: [f, D, d] current Theta.  eps: [E, d] current alignment factors.
+    loss: [] full objective L(theta, eps) after the last alternation (inf before the first).
+    prev_loss: [] L after the alternation before.  it: [] alternations run.
+    history: [max_iter] relative residual sum||H eps - Delta||^2 / sum||Delta||^2 after each
+      alternation (NaN after it stopped).
+    objective: [max_iter] full objective L after each alternation (NaN after it stopped).
+    """
+
+    theta: jax.Array
+    eps: jax.Array
+    loss: jax.Array
+    prev_loss: jax.Array
+    it: jax.Array
+    history: jax.Array
+    objective: jax.Array
 
 
-def _eps_step(theta, Phi, Delta, lam_eps):
-    """All alignment factors at once: eps_e = (H_e^T H_e + lam I)^-1 H_e^T Delta_e."""
+def eps_step(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps) -> jax.Array:
+    """eps-step of LSML (paper section II-A): the alignment factors [E, d] for a fixed Theta.
+
+    Args: theta [f, D, d]; Phi [E, f] features of the edge midpoints; Delta [E, D] edge
+    differences x_j - x_i; lam_eps [] the eps ridge weight.
+
+    With Theta fixed, L separates over the edges into ridge least-squares problems
+    min_eps ||H_e eps - Delta_e||^2 + lam_eps ||eps||^2 with H_e = H(xbar_e) = sum_k Phi_ek Theta_k
+    [D, d], solved by their normal equations eps_e = (H_e^T H_e + lam_eps I_d)^{-1} H_e^T Delta_e
+    (all edges at once, vmap).  A zero row of Phi and Delta (padding) gives eps_e = 0.
+    """
 
     def one(phi, delta):
         H = jnp.einsum("k,kDd->Dd", phi, theta)
@@ -78,8 +116,20 @@ def _eps_step(theta, Phi, Delta, lam_eps):
     return jax.vmap(one)(Phi, Delta)
 
 
-def _theta_step(eps, Phi, Delta, reg):
-    """Closed-form Theta for fixed eps; reg [f d, f d] holds both Theta regularisers."""
+def theta_step(eps: jax.Array, Phi: jax.Array, Delta: jax.Array, reg: jax.Array) -> jax.Array:
+    """theta-step of LSML (paper section II-A): the closed-form Theta [f, D, d] for fixed eps.
+
+    Args: eps [E, d] alignment factors; Phi [E, f] midpoint features; Delta [E, D] edge
+    differences; reg [f d, f d] the symmetric positive (semi)definite Theta regulariser,
+    s2 (lam_align (G (x) I_d) + lam_theta I) in `fit`, G = sum_ij dphi_ij dphi_ij^T [f, f],
+    dphi_ij = phi(x_i) - phi(x_j).
+
+    Row r of H(xbar_e) eps_e is Z_e . t_r with Z_e = vec(Phi_e eps_e^T) [f d] and
+    t_r = vec(Theta[:, r, :]) (index k d + c), and the regulariser is sum_r t_r^T reg t_r
+    (||H(x_i) - H(x_j)||_F^2 = sum_r t_r^T (dphi dphi^T (x) I_d) t_r), so the D output rows
+    decouple into least-squares problems sharing one (f d) x (f d) system:
+    (Z^T Z + reg) t_r = Z^T Delta[:, r], solved for all r at once (Cholesky, `assume_a="pos"`).
+    """
     f, d = Phi.shape[1], eps.shape[1]
     Z = (Phi[:, :, None] * eps[:, None, :]).reshape(Phi.shape[0], f * d)
     A = Z.T @ Z + reg
@@ -87,7 +137,13 @@ def _theta_step(eps, Phi, Delta, reg):
     return sol.reshape(f, d, -1).transpose(0, 2, 1)
 
 
-def _loss(theta, eps, Phi, Delta, lam_eps, reg):
+def objective(theta, eps, Phi, Delta, lam_eps, reg) -> tuple[jax.Array, jax.Array]:
+    """The LSML objective: (L [], data term [] = sum_e ||H(xbar_e) eps_e - Delta_e||^2).
+
+    L = data + lam_eps ||eps||^2 + sum_r t_r^T reg t_r (module docstring; shapes as in
+    `theta_step`).  `eps_step` and `theta_step` each minimise L exactly over their block, so L
+    is non-increasing over alternations (up to rounding).
+    """
     H = jnp.einsum("ek,kDd->eDd", Phi, theta)
     r = jnp.einsum("eDd,ed->eD", H, eps) - Delta
     th = theta.transpose(0, 2, 1).reshape(-1, theta.shape[1])  # [(f d), D]
@@ -95,13 +151,19 @@ def _loss(theta, eps, Phi, Delta, lam_eps, reg):
     return data + lam_eps * jnp.sum(eps**2) + jnp.sum(th * (reg @ th)), data
 
 
-def _als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter):
-    """One restart of alternating least squares (a lax.while_loop)."""
+def als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter: int) -> ALSState:
+    """One restart of alternating least squares from theta0 [f, D, d] (a lax.while_loop).
+
+    Alternates `theta_step` then `eps_step` (eps starts at `eps_step(theta0)`) until the
+    relative decrease of L falls to `tol` (after at least 2 alternations) or `max_iter`
+    (static) alternations ran.  Phi [E, f], Delta [E, D], reg [f d, f d] as in `theta_step`.
+    A kernel (un-jitted); `fit` runs it batched over restarts as `als_restarts`.
+    """
     total = jnp.sum(Delta**2)
-    eps0 = _eps_step(theta0, Phi, Delta, lam_eps)
+    eps0 = eps_step(theta0, Phi, Delta, lam_eps)
     hist0 = jnp.full((max_iter,), jnp.nan, dtype=Delta.dtype)
     inf = jnp.asarray(jnp.inf, Delta.dtype)
-    s0 = _ALSState(theta0, eps0, inf, inf, jnp.asarray(0), hist0)
+    s0 = ALSState(theta0, eps0, inf, inf, jnp.asarray(0), hist0, hist0)
 
     def cond(s):
         rel = (s.prev_loss - s.loss) / jnp.maximum(jnp.abs(s.prev_loss), 1e-300)
@@ -109,60 +171,104 @@ def _als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter):
         return (s.it < max_iter) & not_done
 
     def body(s):
-        theta = _theta_step(s.eps, Phi, Delta, reg)
-        eps = _eps_step(theta, Phi, Delta, lam_eps)
-        loss, data = _loss(theta, eps, Phi, Delta, lam_eps, reg)
+        theta = theta_step(s.eps, Phi, Delta, reg)
+        eps = eps_step(theta, Phi, Delta, lam_eps)
+        loss, data = objective(theta, eps, Phi, Delta, lam_eps, reg)
         hist = s.history.at[s.it].set(data / total)
-        return _ALSState(theta, eps, loss, s.loss, s.it + 1, hist)
+        obj = s.objective.at[s.it].set(loss)
+        return ALSState(theta, eps, loss, s.loss, s.it + 1, hist, obj)
 
     return jax.lax.while_loop(cond, body, s0)
 
 
-_als_restarts = jit(
-    jax.vmap(_als, in_axes=(0, None, None, None, None, None, None)),
+# the program `fit` runs: `als` over a leading restart axis of theta0 [restarts, f, D, d]
+als_restarts = jit(
+    jax.vmap(als, in_axes=(0, None, None, None, None, None, None)),
     static_argnums=(6,),
 )
 
 
-def _initial_theta(key, Phi, Delta, dim, restarts):
-    """[restarts, f, D, d] projected-frame initialisations (see module docstring)."""
-    D = Delta.shape[1]
+def _initial_theta(B, Phi, Delta, dim):
+    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]."""
     C = jnp.einsum("ek,eD,eF->kDF", Phi, Delta, Delta)  # feature-weighted scatter per centre
     _, U = jnp.linalg.eigh(C)
     U = U[:, :, -dim:]  # [f, D, d] top-d local principal directions
     P = jnp.einsum("kDd,kFd->kDF", U, U)
-    B = jax.random.normal(key, (restarts, D, dim), Delta.dtype)
-    B = B / jnp.linalg.norm(B, axis=1, keepdims=True)
     return jnp.einsum("kDF,rFd->rkDd", P, B)
 
 
-def shortest_path_predecessors(X: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, int]:
-    """All-pairs shortest paths on the graph with joint-space edge lengths.
+def _random_frames(key, restarts, D, dim):
+    """(numpy seed, [restarts, D, d] unit random frames) drawn from key in float64 whatever
+    jax_enable_x64 says, so that float32 and float64 fits share centres and initialisations."""
+    with jax.enable_x64(True):
+        seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
+        B = jax.random.normal(jax.random.fold_in(key, 1), (restarts, D, dim), jnp.float64)
+        B = B / jnp.linalg.norm(B, axis=1, keepdims=True)
+    return seed, np.asarray(B)
 
-    Returns pred [n, n] int32 (pred[s, t] = vertex before t on the path s -> t,
-    -1 on the diagonal) and the most edges on any of those paths.
+
+# `_whitening` engages when the theta-step's normal equations, whose condition number grows as
+# cond(Phi)^2, would keep fewer than this many significant digits: cond(Phi)^2 eps > 10^-6.
+_WHITEN_DIGITS = 6.0
+
+
+def _whitening(Phi: jax.Array) -> tuple[jax.Array, jax.Array] | None:
+    """(T, T^{-1}) [f, f], the feature transform of the stable theta-step, or None where not needed.
+
+    The theta-step's normal matrix Z^T Z squares the condition number of the feature design
+    Phi [E, f]: overlapping normalised RBFs give cond(Phi) ~ 1e4 (100 cap samples, 20 RBFs),
+    cond(Z^T Z + reg) ~ 1e8, beyond float32's 1/eps ~ 1.7e7; Z^T Z rounded in float32 then has
+    negative eigenvalues far larger than the lam_theta ridge and the Cholesky solve returns NaN.
+    With Phi = U S V^T, T = V S~^{-1} (S~ = S floored at eps S_max) turns Phi T into (nearly)
+    orthonormal columns; the fit runs in the coordinates Psi = T^{-1} Theta, which is an exact
+    rewrite of the same objective (Theta = T Psi, the regulariser transformed with T), whose
+    normal matrix has cond ~ 30..200 there instead of 2e7..2e8.  It is used when
+    cond(Phi)^2 eps > 10^-_WHITEN_DIGITS: in float32 whenever cond(Phi) > 3 (always, in practice),
+    in float64 only where cond(Phi) > 7e4 (extremely overlapping features); elsewhere float64
+    runs the plain normal equations, bit for bit as before.
     """
-    n = len(X)
-    w = np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
-    w = np.maximum(w, 1e-12)
-    g = coo_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
-    _, pred = shortest_path(g, method="D", directed=False, return_predecessors=True)
-    pred = pred.astype(np.int32)
-    # hop count of every path: hops[s, t] = hops[s, pred[s, t]] + 1, by BFS order of distance.
-    hops = np.zeros((n, n), dtype=np.int32)
-    rows = np.arange(n)
-    cur = pred.copy()
-    k = 0
-    alive = cur >= 0
-    while alive.any():
-        k += 1
-        hops[alive] += 1
-        nxt = np.where(alive, cur, 0)
-        cur = np.where(alive, pred[rows[:, None], nxt], -1)
-        alive = cur >= 0
-        if k > n:  # pragma: no cover - would mean a cycle in pred
-            raise AssertionError("predecessor matrix has a cycle")
-    return pred, int(hops.max())
+    f = Phi.shape[1]
+    A = Phi if Phi.shape[0] >= f else jnp.pad(Phi, ((0, f - Phi.shape[0]), (0, 0)))
+    _, S, Vt = jnp.linalg.svd(A, full_matrices=False)
+    eps = float(jnp.finfo(Phi.dtype).eps)
+    smax = float(S[0])
+    if not np.isfinite(smax) or smax <= 0:
+        return None
+    cond = smax / max(float(S[-1]), smax * eps)
+    if cond**2 * eps <= 10.0 ** (-_WHITEN_DIGITS):
+        return None
+    St = jnp.maximum(S, smax * eps)
+    return Vt.T / St[None, :], St[:, None] * Vt
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _positive_float(v, name: str, *, allow_zero: bool = False) -> float:
+    """float(v) if it is a finite real number > 0 (>= 0 with allow_zero), else a ValueError naming it."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a real number, got {type(v).__name__} {v!r}") from None
+    if isinstance(v, (bool, np.bool_)) or not np.isfinite(x) or not (x >= 0 if allow_zero else x > 0):
+        want = "a finite number >= 0" if allow_zero else "a finite positive number"
+        raise ValueError(f"{name}: must be {want}, got {v!r}")
+    return x
+
+
+def _check_key(key):
+    """key as a PRNG key (typed `jax.random.key` or a raw uint32 [2] `PRNGKey`), else a ValueError."""
+    hint = "pass a PRNG key, e.g. key=jax.random.key(0)"
+    if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape != ():
+            raise ValueError(f"key: expected a single PRNG key, got an array of keys of shape {key.shape}; {hint}")
+        return key
+    raw = np.asarray(key) if isinstance(key, (jax.Array, np.ndarray)) else None
+    if raw is not None and raw.dtype == np.uint32 and raw.shape == (2,):
+        return key
+    desc = f"{type(key).__name__} {key!r}" if np.ndim(key) == 0 else f"{type(key).__name__} of shape {np.shape(key)}"
+    raise ValueError(f"key: expected a PRNG key, got {desc}; {hint}")
 
 
 def _validate(X, edges, dim, n_rbf, restarts):
@@ -179,13 +285,38 @@ def _validate(X, edges, dim, n_rbf, restarts):
         raise ValueError(f"edges: indices must lie in [0, {n}), got range [{edges.min()}, {edges.max()}]")
     if np.any(edges[:, 0] == edges[:, 1]):
         raise ValueError("edges: self loops (i, i) are not allowed")
-    if not isinstance(dim, (int, np.integer)) or not 1 <= dim < D:
-        raise ValueError(f"dim: must be an integer with 1 <= dim < D = {D}, got {dim}")
-    if not isinstance(n_rbf, (int, np.integer)) or not 1 <= n_rbf <= n:
-        raise ValueError(f"n_rbf: must be an integer with 1 <= n_rbf <= n = {n}, got {n_rbf}")
-    if not isinstance(restarts, (int, np.integer)) or restarts < 1:
-        raise ValueError(f"restarts: must be a positive integer, got {restarts}")
+    if not _is_int(dim) or not 1 <= dim < D:
+        raise ValueError(f"dim: must be an integer with 1 <= dim < D = {D}, got {dim!r}")
+    if not _is_int(n_rbf) or not 1 <= n_rbf <= n:
+        raise ValueError(f"n_rbf: must be an integer with 1 <= n_rbf <= n = {n}, got {n_rbf!r}")
+    if not _is_int(restarts) or restarts < 1:
+        raise ValueError(f"restarts: must be a positive integer, got {restarts!r}")
+    distinct = len(np.unique(X, axis=0))
+    if distinct == 1:
+        raise ValueError(f"X: all {n} samples are identical; a manifold needs distinct samples")
+    if n_rbf > distinct:
+        raise ValueError(f"n_rbf: {n_rbf} RBFs but X has only {distinct} distinct samples (of {n}); "
+                         f"use n_rbf <= {distinct}")
+    if not np.any(np.any(X[edges[:, 0]] != X[edges[:, 1]], axis=1)):
+        raise ValueError("edges: every edge joins two identical samples (all edge lengths are 0)")
     return X, edges.astype(np.int64)
+
+
+def _validate_options(options, width, width_scale, normalized, store_paths):
+    if not isinstance(options, FitOptions):
+        raise ValueError(f"options: expected a FitOptions, got {type(options).__name__}")
+    for name in ("lam_eps", "lam_align", "lam_theta", "tol"):
+        _positive_float(getattr(options, name), f"options.{name}", allow_zero=True)
+    if not _is_int(options.max_iter) or options.max_iter < 1:
+        raise ValueError(f"options.max_iter: must be a positive integer, got {options.max_iter!r}")
+    if width is None:
+        _positive_float(width_scale, "width_scale")
+    else:
+        _positive_float(width, "width")
+    if not isinstance(normalized, (bool, np.bool_)):
+        raise ValueError(f"normalized: expected True or False, got {normalized!r}")
+    if store_paths is not None and not isinstance(store_paths, (bool, np.bool_)):
+        raise ValueError(f"store_paths: expected None, True or False, got {store_paths!r}")
 
 
 def fit(
@@ -207,22 +338,31 @@ def fit(
 
     Args:
       X: [n, D] samples. edges: [E, 2] neighbourhood graph (`neighborhood_graph`).
-      dim: manifold dimension d (1 <= d < D). n_rbf: number of RBFs (<= n).
-      key: a `jax.random.key`; the same key gives the same model.
+      dim: manifold dimension d (1 <= d < D). n_rbf: number of RBFs (<= the number of
+        distinct samples).
+      key: a `jax.random.key`; the same key gives the same model (and, to rounding, the same
+        model in float32 and float64: centres and initial frames are drawn in float64).
       restarts: random restarts run in parallel; the lowest objective is kept.
       centres: optional [n_rbf, D] RBF centres (default: k-means of X).
-      width: optional RBF width (default: width_scale * median nearest-centre distance).
+      width: optional RBF width > 0 (default: width_scale * median nearest-centre distance,
+        width_scale > 0).
       normalized: normalised RBFs (partition of unity) or plain Gaussians + constant.
       options: `FitOptions` regularisers and stopping rule.
       store_paths: keep all-pairs shortest-path predecessors for graph-initialised
         geodesics (default: when n <= 3000; [n, n] int32 memory).
 
     Returns:
-      A `TangentModel` (a frozen pytree) with `diagnostics`.
+      A `TangentModel` (a frozen pytree) with `diagnostics`; its parameters are finite.
+
+    Raises:
+      ValueError naming the argument for invalid settings, and a ValueError saying what to
+      change when no restart gave finite parameters.
     """
     X, edges = _validate(X, edges, dim, n_rbf, restarts)
+    _validate_options(options, width, width_scale, normalized, store_paths)
+    key = _check_key(key)
     n, D = X.shape
-    seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
+    seed, B = _random_frames(key, restarts, D, dim)
     rng = np.random.default_rng(seed)
     if centres is None:
         c, w = choose_centres(X, n_rbf, rng, width_scale)
@@ -231,33 +371,57 @@ def fit(
         _, w = choose_centres(c, n_rbf, rng, width_scale) if width is None else (None, width)
     if width is not None:
         w = float(width)
-        if not w > 0:
-            raise ValueError(f"width: must be positive, got {width}")
 
     dtype = jnp.asarray(0.0).dtype  # float64 under jax_enable_x64
-    Xj = jnp.asarray(X, dtype)
-    cj = jnp.asarray(c, dtype)
-    wj = jnp.asarray(w, dtype)
-    feat = jax.vmap(lambda x: rbf_features(x, cj, wj, normalized))
-    i, j = edges[:, 0], edges[:, 1]
-    Delta = Xj[j] - Xj[i]
-    Phi = feat(0.5 * (Xj[i] + Xj[j]))
-    dPhi = feat(Xj[i]) - feat(Xj[j])
-    s2 = jnp.mean(jnp.sum(Delta**2, axis=1))
-    # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
-    # multiple of 512, so that graphs of similar size share one compiled solver.
-    pad = (-len(edges)) % 512
-    Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
-    f = Phi.shape[1]
-    G = dPhi.T @ dPhi
-    reg = s2 * (
-        options.lam_align * jnp.kron(G, jnp.eye(dim, dtype=dtype))
-        + options.lam_theta * jnp.eye(f * dim, dtype=dtype)
-    )
+    with jax.default_matmul_precision("highest"):  # full float32 products on GPUs too (skillgeo._jit)
+        Xj = jnp.asarray(X, dtype)
+        cj = jnp.asarray(c, dtype)
+        wj = jnp.asarray(w, dtype)
+        feat = jax.vmap(lambda x: rbf_features(x, cj, wj, normalized))
+        i, j = edges[:, 0], edges[:, 1]
+        Delta = Xj[j] - Xj[i]
+        Phi = feat(0.5 * (Xj[i] + Xj[j]))
+        dPhi = feat(Xj[i]) - feat(Xj[j])
+        s2 = jnp.mean(jnp.sum(Delta**2, axis=1))
+        if not (bool(jnp.all(jnp.isfinite(Phi))) and bool(jnp.all(jnp.isfinite(dPhi)))):
+            raise ValueError(f"width: the RBF features are not finite at width {w:.3g} in "
+                             f"{jnp.dtype(dtype).name}; use a larger width or width_scale")
+        # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
+        # multiple of 512, so that graphs of similar size share one compiled solver.
+        pad = (-len(edges)) % 512
+        Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
+        f = Phi.shape[1]
+        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim)
+        W = _whitening(Phi)
+        T = None if W is None else W[0]
+        if W is None:
+            G = dPhi.T @ dPhi
+            reg = s2 * (
+                options.lam_align * jnp.kron(G, jnp.eye(dim, dtype=dtype))
+                + options.lam_theta * jnp.eye(f * dim, dtype=dtype)
+            )
+        else:  # the same problem in the coordinates Psi = T^{-1} Theta (`_whitening`)
+            Tinv = W[1]
+            Phi, dPhi = Phi @ T, dPhi @ T
+            theta0 = jnp.einsum("jk,rkDd->rjDd", Tinv, theta0)
+            M = options.lam_align * (dPhi.T @ dPhi) + options.lam_theta * (T.T @ T)
+            reg = s2 * jnp.kron(M, jnp.eye(dim, dtype=dtype))
 
-    theta0 = _initial_theta(jax.random.fold_in(key, 1), Phi, Delta, dim, restarts)
-    st = _als_restarts(theta0, Phi, Delta, reg, options.lam_eps, options.tol, options.max_iter)
-    best = int(jnp.nanargmin(st.loss))
+    st = als_restarts(theta0, Phi, Delta, reg, options.lam_eps, options.tol, options.max_iter)
+    finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
+    if not bool(jnp.any(finite)):
+        raise ValueError(
+            f"fit: no restart gave finite parameters (dim={dim}, n_rbf={n_rbf}, width={w:.3g}, "
+            f"{jnp.dtype(dtype).name}); use fewer RBFs (n_rbf), a larger width_scale or width, larger "
+            f"regularisers (options.lam_theta, options.lam_eps), or float64 "
+            f"(jax.config.update('jax_enable_x64', True))")
+    best = int(jnp.nanargmin(jnp.where(finite, st.loss, jnp.nan)))
+    theta = st.theta[best]
+    if T is not None:
+        with jax.default_matmul_precision("highest"):
+            theta = jnp.einsum("kj,jDd->kDd", T, theta)
+        if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
+            raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
 
     if store_paths is None:
         store_paths = n <= 3000
@@ -272,12 +436,13 @@ def fit(
     support = 2.0 * float(cKDTree(X).query(X, k=2)[0][:, 1].max())
     diag = FitDiagnostics(
         err_history=st.history[best],
+        objective_history=st.objective[best],
         restart_errors=st.loss,
         n_iter=st.it[best],
         residual=st.history[best][st.it[best] - 1],
     )
     return TangentModel(
-        theta=st.theta[best],
+        theta=theta,
         centres=cj,
         width=wj,
         samples=Xj,

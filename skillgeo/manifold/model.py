@@ -34,7 +34,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["err_history", "restart_errors", "n_iter", "residual"],
+    data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -46,12 +46,17 @@ class FitDiagnostics:
     restart_errors: [restarts] final objective of every restart.
     n_iter: iterations run by the kept restart.
     residual: final relative residual of the kept restart.
+    objective_history: [max_iter] full LSML objective L (data + regularisers,
+      `skillgeo.manifold.lsml`) of the kept restart after each alternation (NaN after it
+      stopped; objective_history[n_iter - 1] == restart_errors[kept]).  All NaN in a model
+      loaded from a file written before it was recorded.
     """
 
     err_history: jax.Array
     restart_errors: jax.Array
     n_iter: jax.Array
     residual: jax.Array
+    objective_history: jax.Array
 
 
 @partial(
