@@ -24,7 +24,12 @@ CASES = {
 }
 
 
-@pytest.fixture(scope="module", params=sorted(CASES))
+# the cylinder (the probe) runs by default; the 4-torus and the torus patch (fits in R^12 and
+# with 40 RBFs, about 1.5 minutes of compiles on 2 cores) with the slow tests
+PARAMS = [pytest.param(k, marks=() if k == "cylinder" else pytest.mark.slow) for k in sorted(CASES)]
+
+
+@pytest.fixture(scope="module", params=PARAMS)
 def case(request):
     M, n, n_rbf, min_success = CASES[request.param]
     X, _ = M.sample(np.random.default_rng(0), n)

@@ -82,11 +82,9 @@ def test_stalled_safeguard_is_not_max_iter(cap_model, ends):
     """A path whose every trial is rejected (here: an endpoint just outside the support, so the
     support test fails at every iteration) stops after the safeguard's 20 halvings: that is a
     stall, reported as such (with the endpoint also flagged), never MAX_ITER or converged."""
-    from skillgeo.geodesics import StickShorten, geodesic_path
-
     a, b = ends
     model = dataclasses.replace(cap_model, support=jnp.asarray(1e-9, cap_model.support.dtype))
-    r = jax.jit(lambda p, q: geodesic_path(model, p, q, StickShorten()))(a, b)
+    r = sg.geodesic(model, a, b)  # the same program as any single cap geodesic (the model is traced)
     assert int(r.iterations) < 30 and not bool(r.converged)
     assert int(r.status) in (Status.STALLED, Status.OUTSIDE_SUPPORT)
     # the stall itself, endpoints inside: the support test still fails at every interior point
@@ -169,14 +167,15 @@ def _inside(model, q):
     return d <= float(model.support) * (1 + 1e-9)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# default iteration caps: the programs are those the other cap tests compile (the persistent cache is shared)
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ka=_POINTS, kb=_POINTS, i=st.integers(0, 10**6), j=st.integers(0, 10**6), nan_model=st.booleans(),
        obstacle=st.sampled_from(["none", "on_path", "at_start", "nan_clearance_free"]))
 def test_no_false_success(cap_model, cap_data, ka, kb, i, j, nan_model, obstacle):
     X, _ = cap_data
     model = dataclasses.replace(cap_model, theta=cap_model.theta * jnp.nan) if nan_model else cap_model
     a, b = _point(ka, X, i), _point(kb, X, j)
-    g = sg.geodesic(model, a, b, max_iter=60)
+    g = sg.geodesic(model, a, b)
     if int(g.status) == Status.SUCCESS:
         assert bool(g.converged) and np.all(np.isfinite(np.asarray(g.path))) and np.isfinite(float(g.err_manifold))
         assert _inside(model, a) and _inside(model, b) and not nan_model
@@ -184,11 +183,11 @@ def test_no_false_success(cap_model, cap_data, ka, kb, i, j, nan_model, obstacle
         assert not bool(g.converged)
     obs = {"none": b[None] + 10.0, "on_path": 0.5 * (a + b)[None], "at_start": a[None],
            "nan_clearance_free": a[None] + 5.0}[obstacle]
-    c = sg.constrained_geodesic(model, a, b, obs, max_iter=60, geodesic_max_iter=60)
+    c = sg.constrained_geodesic(model, a, b, obs)
     if int(c.status) == Status.SUCCESS:
         assert bool(c.constraint_ok) and float(c.min_clearance) >= float(c.clearance_radius) * (1 - 1e-9) > 0
         assert np.all(np.isfinite(np.asarray(c.path))) and _inside(model, a) and _inside(model, b)
-    r = sg.reach(model, a, _xy, b[:2], max_iter=30)
+    r = sg.reach(model, a, _xy, b[:2])
     if int(r.status) == Status.SUCCESS:
         assert float(r.residual) <= 1e-6 and np.all(np.isfinite(np.asarray(r.q)))
         assert float(r.support_distance) <= float(model.support)

@@ -3,7 +3,7 @@
 One iteration, interior points only (endpoints fixed):
 
   stick:   q <- q - eta_M * N (2L)^{-1} N grad err_M(q)      (normal space: chords tangent to the model)
-  anchor:  q <- q - eta_A * r(q)                             (normal space: onto the data, `skillgeo.geodesics.anchor`)
+  anchor:  q <- q - eta_A * N r(q)                           (normal space: onto the data, `skillgeo.geodesics.anchor`)
   shorten: q <- q - eta_L * P (2L)^{-1} P grad err_length(q)   (tangent space: shorter path)
 
 with err_M(q) = sum_i ||N(qbar_i)(q_{i+1} - q_i)||^2, err_length = sum ||q_i - q_{i-1}||^2,
@@ -23,18 +23,18 @@ points) than both its current distance and manifold_tol.  Accepted iterations gr
 
 Stopping and status.  A path is *converged* at first-order optimality on the manifold: the
 tangential part of the length gradient, as the largest move of a full (unit, unclipped)
-preconditioned shorten step relative to the length (`turning`), is <= optimality_tol (default
+preconditioned shorten step relative to the length (`first_order_optimality`), is <= optimality_tol (default
 1e-2: a length excess of order 1e-4; measured at the optimum 1e-4 to 7e-3 on the cylinder and
-the 4-D product of circles, 0.05 on a stalled cylinder path 1.5% too long), off_manifold (max |r| over the points) is
-<= manifold_tol (default `anchor.default_manifold_tol`), and the path is at rest: no point
-moved farther than tol * max(L, 1e-6 support), or `REST_ITERS` accepted iterations in a row did
-not shorten it by more than that.  The
-loop stops there, when it rests without optimality (STALLED), when the safeguard has shrunk the
+the 4-D product of circles, 0.05 on a stalled cylinder path 1.5% too long), off_manifold (max |r|
+over the points) is <= manifold_tol (default `anchor.default_manifold_tol`), and the path is at
+rest: no point moved farther than tol * max(L, 1e-6 support), or `REST_ITERS` accepted iterations
+in a row did not shorten it by more than that.  The loop stops there, when it rests without optimality (STALLED), when the safeguard has shrunk the
 steps below 1e-6 (STALLED), or at max_iter; `finish` checks off_manifold again over the points
 and the segment midpoints (OFF_MANIFOLD).  Converged is never true for a stalled or off-manifold path.
 
 Cost per iteration: 2 frame evaluations at 2n - 1 points (the loop carries the frames), one
-[n, N] distance matrix to the samples (support test and anchor) and a top-k per point.
+[n, N] distance matrix to the samples (support test and anchor) and the anchor's two [n, N d]
+matrix products (measured on bench_core's CPU setting: 2x the iteration of the unanchored loop).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
 
 __all__ = ["StickShorten", "GeodesicState", "GeodesicResult", "endpoints_outside", "path_status", "path_certificates",
-           "turning", "STICK_SHORTEN_FIELDS"]
+           "first_order_optimality", "STICK_SHORTEN_FIELDS"]
 
 
 class GeodesicState(NamedTuple):
@@ -95,7 +95,7 @@ class GeodesicResult:
     off_manifold <= manifold_tol, finite values and both endpoints inside the data's support;
     STALLED, OFF_MANIFOLD, MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE); err_manifold [] final err_M;
     off_manifold [] max |r| over the points and segment midpoints (the data anchor, in the data's
-    units); optimality [] the first-order optimality measure (`turning`: the largest move of a full
+    units); optimality [] the first-order optimality measure (`first_order_optimality`: the largest move of a full
     preconditioned shorten step, relative to the length)."""
 
     path: jax.Array
@@ -108,7 +108,7 @@ class GeodesicResult:
     optimality: jax.Array
 
 
-def turning(path: jax.Array, Q: jax.Array) -> jax.Array:
+def first_order_optimality(path: jax.Array, Q: jax.Array) -> jax.Array:
     """[] first-order optimality of path [n, D] (frames Q [n, D, d]): the largest point move of a full
     Sobolev length step, max_i ||P_i ((2L)^{-1} P g)_i|| / L with g_i = 2 (2 q_i - q_{i-1} - q_{i+1})
     the gradient of err_length: the distance to the discrete geodesic in the H^1 sense, relative to
@@ -133,7 +133,7 @@ STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifo
 class StickShorten:
     """Stick/anchor/shorten iterations (module docstring).  Traced: tol (moves <= tol * length
     stop the loop), the step sizes eta_stick, eta_length, eta_anchor (0: the paper's loop without
-    the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (`turning`);
+    the anchor step), manifold_tol (<= 0: `anchor.default_manifold_tol`), optimality_tol (`first_order_optimality`);
     static: max_iter; anchor: the model's `AnchorField` (`anchored`).  y0 of `init`: the initial
     path [n, D]; consts: unused (None)."""
 
@@ -211,7 +211,7 @@ class StickShorten:
         improved = L < s.best - self.tol * L_ref
         since = jnp.where(ok, jnp.where(improved, 0, s.since + 1), s.since)
         rest = (moved <= self.tol * L_ref) | (since >= REST_ITERS)
-        optimal = (turning(p, Q) <= self.optimality_tol) & (off <= tol_m)
+        optimal = (first_order_optimality(p, Q) <= self.optimality_tol) & (off <= tol_m)
         return GeodesicState(keep(p, s.path), s.it + 1, moved, rest, rest & optimal,
                              jnp.where(ok, jnp.minimum(L, s.best), s.best), since,
                              keep(self.reference_err(e, s.err), s.err), keep(off, s.off), scale, keep(Q, s.Q),
@@ -237,12 +237,12 @@ class StickShorten:
 
 
 def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None):
-    """(err_M [], off_manifold [] over points and midpoints, turning angle []) of path [n, D]
+    """(err_M [], off_manifold [] over points and midpoints, first-order optimality []) of path [n, D]
     (field: `anchor.anchor_field(model)`; frames Q [n, D, d], Qm [n-1, D, d] computed when None)."""
     if Q is None or Qm is None:
         Q, Qm = path_frames(model, path)
     pts = jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
-    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm])), turning(path, Q)
+    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm])), first_order_optimality(path, Q)
 
 
 def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:
