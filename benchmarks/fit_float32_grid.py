@@ -4,7 +4,7 @@ Samples: a cap (polar angle < 70 deg) of the unit dim-sphere in R^(dim+1), the s
 for both precisions.  Reported per cell: the largest |P32 - P64| (spectral norm of the projector
 difference at the training samples, where P = Q Q^T), and whether either model is non-finite.
 
-    python -m benchmarks.fit_float32_grid [--quick] [--out benchmarks/results/fit_float32_grid.json]
+    python -m benchmarks.fit_float32_grid [--quick] [--ns 60,200] [--rbfs 5,20] [--dims 1,2] [--out benchmarks/results/fit_float32_grid.json]
 """
 
 from __future__ import annotations
@@ -53,10 +53,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="benchmarks/results/fit_float32_grid.json")
+    ap.add_argument("--ns", help="comma-separated sample counts (overrides the grid's)")
+    ap.add_argument("--rbfs", help="comma-separated RBF counts")
+    ap.add_argument("--dims", help="comma-separated manifold dimensions")
     a = ap.parse_args(argv)
-    ns = (60, 200, 1000) if a.quick else (60, 200, 1000, 5000)
-    rbfs = (5, 20, 40) if a.quick else (5, 20, 40, 80)
-    dims = (1, 2, 4) if a.quick else (1, 2, 4, 6)
+    pick = lambda arg, quick, full: tuple(int(v) for v in arg.split(",")) if arg else (quick if a.quick else full)
+    ns = pick(a.ns, (60, 200, 1000), (60, 200, 1000, 5000))
+    rbfs = pick(a.rbfs, (5, 20, 40), (5, 20, 40, 80))
+    dims = pick(a.dims, (1, 2, 4), (1, 2, 4, 6))
     rows = []
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -137,10 +137,10 @@ def test_detour_matches_scipy_dijkstra(cap_model, patch_case):
     X = np.asarray(cap_model.samples)
     E = np.asarray(cap_model.edges)
     radius = 0.1
-    # independent blocking: dense sampling of each edge
-    t = np.linspace(0, 1, 201)
-    seg = X[E[:, 0], None, :] * (1 - t[:, None]) + X[E[:, 1], None, :] * t[:, None]  # [E, 201, 3]
-    dmin = np.min(np.linalg.norm(seg[:, :, None, :] - obs[None, None], axis=-1), axis=(1, 2))
+    # independent blocking: the closed-form distance from each obstacle point to each edge segment
+    a, ab = X[E[:, 0]], X[E[:, 1]] - X[E[:, 0]]  # [E, 3]
+    t = np.clip(np.einsum("emk,ek->em", obs[None] - a[:, None], ab) / np.sum(ab**2, 1)[:, None], 0.0, 1.0)
+    dmin = np.min(np.linalg.norm(a[:, None] + t[..., None] * ab[:, None] - obs[None], axis=-1), axis=1)  # [E]
     node_ok = np.min(np.linalg.norm(X[:, None] - obs[None], axis=-1), axis=1) >= radius
     keep = (dmin >= radius + 1e-9) & node_ok[E[:, 0]] & node_ok[E[:, 1]]
     w = np.linalg.norm(X[E[keep, 1]] - X[E[keep, 0]], axis=1)
@@ -233,8 +233,8 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     O[3, :] = QS[3]  # infeasible: the start inside the clearance
     method = ConstrainedGeodesic(algorithm1=Algorithm1(max_iter=300), n_points=24)
     B = len(QS)
-    batch = constrained_paths(cap_model, jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M), method,
-                              sizes=(B, 5, 2))
+    batched = jax.jit(lambda *a: constrained_paths(cap_model, *a, method, sizes=(B, 4)))  # one program, as users run it
+    batch = batched(jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M))  # stages (B, 4): one hand-on
     assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
     assert int(batch.status[3]) == sg.Status.ENDPOINT_IN_CLEARANCE
     single = jax.jit(lambda *a: constrained_path(cap_model, *a, method))

@@ -152,7 +152,7 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
     from skillgeo.geodesics import StickShorten, geodesic_path, geodesic_paths
 
     P, Q = (jnp.asarray(a) for a in cap_pairs)
-    staged = geodesic_paths(cap_model, P, Q, StickShorten(), n_points=32, sizes=(40, 8, 2))
+    staged = jax.jit(lambda a, b: geodesic_paths(cap_model, a, b, StickShorten(), n_points=32, sizes=(40, 6)))(P, Q)
     single = jax.jit(lambda a, b: geodesic_path(cap_model, a, b, StickShorten(), n_points=32))
     for i in range(len(P)):
         one = single(P[i], Q[i])

@@ -26,6 +26,9 @@ from skillgeo.robots.nao import generate as gen
 from skillgeo.robots.nao import obstacles as obs
 from skillgeo.robots.nao import skills as sk
 
+# one xdist worker runs this file, so its module fixtures (the fused step program: ~90 s cold) are built once
+pytestmark = pytest.mark.xdist_group("nao_walk")
+
 ROOT = Path(__file__).resolve().parents[1]
 ROPTS = dict(rows_per_segment=3, n_substeps=10, settle_steps=150)
 
