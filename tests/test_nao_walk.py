@@ -60,6 +60,24 @@ def two_steps(left_skills):
     return gen.generate_steps(left_skills, 0, start, goal, opts=OPTS), start, goal
 
 
+def test_step_status_is_success_only_when_every_stage_is():
+    """A step is SUCCESS only when its three reaches and both paths are (a shift geodesic that ends
+    off the manifold fails the step: 4 of 64 random steps did, reported as success before); the first
+    failing stage decides, against a plain-Python reading of the rule."""
+    import itertools
+
+    codes = [sg.Status.SUCCESS, sg.Status.MAX_ITER, sg.Status.OUTSIDE_SUPPORT, sg.Status.STALLED, sg.Status.OFF_MANIFOLD]
+    combos = np.array(list(itertools.product(codes, repeat=5)), np.int32)  # [3125, 5]
+    finite = np.arange(len(combos)) % 7 != 0
+    status, stage = jax.jit(jax.vmap(gen.step_status))(jnp.asarray(combos), jnp.asarray(finite))
+    for row, fin, s, k in zip(combos, finite, np.asarray(status), np.asarray(stage)):
+        fails = [i + 1 for i, c in enumerate(row) if (c != 0 if i >= 3 else c in (sg.Status.MAX_ITER, sg.Status.OUTSIDE_SUPPORT))]
+        assert k == (fails[0] if fails else 0)
+        assert s == (sg.Status.NON_FINITE if not fin else row[fails[0] - 1] if fails else sg.Status.SUCCESS)
+    names = gen.outcome_names(gen.StepBatch(*([None] * 2), status, stage, *([None] * 8)))
+    assert set(names) <= set(gen.OUTCOMES) and "shift path off manifold" in gen.OUTCOMES
+
+
 def test_leg_chart_roundtrip_and_base(left_data):
     q = left_data.qpos[0, 3]
     q11 = sk.leg_vector(q)

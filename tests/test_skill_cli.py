@@ -40,6 +40,38 @@ def skill(tmp_path_factory):
     return d
 
 
+def test_learn_plan_check_small(skill, capsys):
+    """The default run's end-to-end CLI test (small: a free transfer to a task-space goal, no via or
+    obstacle, so the constrained solve is not compiled): learn -> plan -> check, the skill's tilt
+    invariant on the timed trajectory, and a goal off the skill refused with exit 4 and no file."""
+    d = skill
+    rep = json.loads((d / "model.report.json").read_text())
+    assert rep["dim"] == 3 and rep["heldout_residual"] < 1e-3
+    rc, _, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
+                     ",".join(map(str, VIA)), "--n-points", 20, "-o", d / "free.csv")
+    assert rc == 0, err
+    cert = json.loads((d / "free.json").read_text())
+    assert cert["status"] == "success" and cert["vel_ratio"] <= 1.0 and cert["acc_ratio"] <= 1.0
+    a = np.loadtxt(d / "free.csv", delimiter=",", skiprows=1)
+    assert np.all(np.diff(a[:, 0]) > 0)
+    tilt = upright_error_deg(a[:, 1:])  # never told to the planner
+    assert np.median(tilt) <= 1.0 and tilt.max() <= 3.0, (np.median(tilt), tilt.max())
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_path(str(MJCF_PATH))
+    data = mujoco.MjData(m)
+    data.qpos[[m.joint(f"joint{i}").qposadr[0] for i in range(1, 8)]] = a[-1, 1:]
+    mujoco.mj_kinematics(m, data)
+    assert np.linalg.norm(data.site("tool").xpos - np.asarray(VIA)) <= 5e-3  # the goal, by MuJoCo's FK
+    rc, out, err = run(capsys, "check", d / "free.csv", "--robot", MJCF_PATH)
+    assert rc == 0, out
+    assert json.loads((d / "free.check.json").read_text())["ok"]
+    rc, _, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
+                     "1.5,1.5,1.5", "-o", d / "far.csv")
+    assert rc == INFEASIBLE and len(err.strip().splitlines()) == 1 and "goal" in err, err
+    assert not (d / "far.csv").exists()
+
+
 @pytest.mark.slow  # about 4 minutes cold on 2 cores (the planner compiles for about a minute): over the CI budget
 def test_learn_plan_check_and_refusals(skill, capsys):
     _learn_plan_check(skill, capsys)

@@ -139,7 +139,7 @@ def random_steps(cfg, skills, seed: int) -> tuple[RandomSteps, dict, dict]:
     counts = [gen.outcome_counts(batches[leg]) for leg in (0, 1)]
     res_all = np.concatenate([np.asarray(batches[leg].reach_residual) for leg in (0, 1)])
     apex_all = np.concatenate([np.asarray(batches[leg].sole)[:, :cfg.n_swing, 2].max(1) for leg in (0, 1)])
-    generation = {"status_counts": {k: counts[0][k] + counts[1][k] for k in gen.OUTCOMES},
+    generation = {"status_counts": {k: counts[0].get(k, 0) + counts[1].get(k, 0) for k in {**counts[0], **counts[1]}},
                   "reach_residual_goal_m": stats(res_all[:, 1]), "reach_residual_start_m": stats(res_all[:, 0]),
                   "reach_residual_shift_m": stats(res_all[:, 2]), "apex_m": stats(apex_all)}
     return steps, timing, generation

@@ -46,11 +46,13 @@ from skillgeo.robots.nao import skills as sk
 from skillgeo.robots.nao.refine import lift_swing
 from skillgeo.status import Status
 
-__all__ = ["STAGES", "StepOptions", "StepBatch", "StepPlanner", "step_planner", "generate_steps", "outcome_names",
-           "outcome_counts", "random_step_goals", "sole_paths", "default_support_xy", "with_swing", "FOOT_Y"]
+__all__ = ["STAGES", "StepOptions", "StepBatch", "StepPlanner", "step_planner", "generate_steps", "step_status",
+           "outcome_names", "outcome_counts", "OUTCOMES", "PATH_OUTCOMES", "random_step_goals", "sole_paths", "default_support_xy", "with_swing", "FOOT_Y"]
 
-#: the stage of a step that failed (StepBatch.stage): none, the start reach, the goal reach, the shift reach
-STAGES = ("", "start", "goal", "shift goal")
+#: the stage of a step that failed (StepBatch.stage): none, the start reach, the goal reach, the shift
+#: reach, the swing path, the weight-shift path
+STAGES = ("", "start", "goal", "shift goal", "swing path", "shift path")
+_FIRST_PATH_STAGE = STAGES.index("swing path")
 FOOT_Y = 0.05
 
 
@@ -85,10 +87,13 @@ class StepOptions:
 class StepBatch:
     """B generated steps (P = n_swing + n_shift - 1 poses, swing first).
 
-    leg [B, P, 11] leg angles; qpos [B, P, 33]; status [B] int32 (`skillgeo.Status`: SUCCESS,
-    OUTSIDE_SUPPORT or MAX_ITER of the first failing reach, NON_FINITE); stage [B] int32 index into
-    :data:`STAGES` of that reach (0 when none failed); reach_residual [B, 3] (start, goal, shift
-    goal; m); support_distance [B, 3]; swing_status / shift_status [B] (the geodesics' `Status`);
+    leg [B, P, 11] leg angles; qpos [B, P, 33]; status [B] int32 (`skillgeo.Status`: SUCCESS only
+    when every stage succeeded and its certificate holds; else OUTSIDE_SUPPORT or MAX_ITER of the
+    first failing reach, the status of the first failing path (OFF_MANIFOLD, STALLED, MAX_ITER, ...),
+    or NON_FINITE); stage [B] int32 index into :data:`STAGES` of that stage (0 when none failed);
+    reach_residual [B, 3] (start, goal, shift goal; m); support_distance [B, 3]; swing_status /
+    shift_status [B] (the paths' `Status`: the shift geodesic's; the swing geodesic's, or with the
+    lift, OFF_MANIFOLD when the lifted swing's certificate exceeds the manifold tolerance);
     sole [B, P, 3] swing sole in frame S; goal [B, 2], start [B, 2]; off_manifold [B, 2] the final
     swing's and weight shift's distance from their manifolds' data (`skillgeo.geodesics.anchor`,
     max over points and segment midpoints; the swing as lifted).
@@ -191,14 +196,26 @@ def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions
     res = jnp.stack([r0.residual, r1.residual, r2.residual])
     sd = jnp.stack([r0.support_distance, r1.support_distance, r2.support_distance])
     finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(res))
+    # the swing's status: the lifted swing's own off-manifold certificate decides OFF_MANIFOLD
+    sw_tol = geo.anchored(sw_model, field_sw).manifold_tolerance(sw_model)
+    swing_status = jnp.where(off[0] > sw_tol, Status.OFF_MANIFOLD,
+                             jnp.where(g1.status == Status.OFF_MANIFOLD, Status.SUCCESS, g1.status)) if lift else g1.status
+    status, stage = step_status(jnp.stack([r0.status, r1.status, r2.status, swing_status, g2.status]), finite)
+    return StepBatch(legs, qpos, status, stage, res, sd, swing_status.astype(jnp.int32),
+                     g2.status, sole, goal, start, off)
+
+
+def step_status(stage_status: jax.Array, finite) -> tuple[jax.Array, jax.Array]:
+    """(status [] int32, stage [] int32) of a step from its stages' statuses [5] (start, goal and
+    shift-goal reaches, swing and shift paths; `skillgeo.Status`): the first failing stage decides.
+    A reach fails with MAX_ITER or OUTSIDE_SUPPORT, a path with any status but SUCCESS; not `finite`
+    gives NON_FINITE.  stage indexes :data:`STAGES` (0: none failed)."""
     status, stage = jnp.asarray(Status.SUCCESS), jnp.asarray(0)
-    # priority: the first failing stage
-    for k, r in ((3, r2), (2, r1), (1, r0)):
-        failed = (r.status == Status.MAX_ITER) | (r.status == Status.OUTSIDE_SUPPORT)
-        status, stage = jnp.where(failed, r.status, status), jnp.where(failed, k, stage)
-    status = jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)
-    return StepBatch(legs, qpos, status, stage.astype(jnp.int32), res, sd, g1.status, g2.status, sole, goal, start,
-                     off)
+    for k in range(len(STAGES) - 1, 0, -1):
+        st = stage_status[k - 1]
+        failed = (st != Status.SUCCESS) if k >= _FIRST_PATH_STAGE else (st == Status.MAX_ITER) | (st == Status.OUTSIDE_SUPPORT)
+        status, stage = jnp.where(failed, st, status), jnp.where(failed, k, stage)
+    return jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32), stage.astype(jnp.int32)
 
 
 @partial(jit, static_argnames=("opts",))
@@ -237,24 +254,38 @@ def generate_steps(skills, swing_leg: int, start, goal, *, support_xy=None,
     return _steps_jit(planner, in_dtype(s, dt, raw=start), in_dtype(g, dt, raw=goal), jnp.asarray(sup, dt), opts)
 
 
+#: how a failed path stage (swing path, shift path) is named, by its status
+PATH_OUTCOMES = {Status.OUTSIDE_SUPPORT: "outside support", Status.OFF_MANIFOLD: "off manifold",
+                 Status.STALLED: "stalled", Status.MAX_ITER: "not converged"}
+
+
 def outcome_names(steps: StepBatch) -> list[str]:
-    """Per step [B] a name: "ok", "<stage> outside support", "<stage> not reached" or "non-finite"."""
+    """Per step [B] a name: "ok", "<reach stage> outside support" / "not reached", "<path stage>
+    outside support" / "off manifold" / "stalled" / "not converged", or "non-finite"."""
     out = []
     for st, sg in zip(np.asarray(steps.status).ravel(), np.asarray(steps.stage).ravel()):
-        st = Status(int(st))
-        out.append({Status.SUCCESS: "ok", Status.NON_FINITE: "non-finite", Status.OUTSIDE_SUPPORT:
-                    f"{STAGES[sg]} outside support"}.get(st, f"{STAGES[sg]} not reached"))
+        st, sg = Status(int(st)), int(sg)
+        if st == Status.SUCCESS:
+            out.append("ok")
+        elif st == Status.NON_FINITE:
+            out.append("non-finite")
+        elif sg >= _FIRST_PATH_STAGE:
+            out.append(f"{STAGES[sg]} {PATH_OUTCOMES.get(st, st.name.lower())}")
+        else:
+            out.append(f"{STAGES[sg]} {'outside support' if st == Status.OUTSIDE_SUPPORT else 'not reached'}")
     return out
 
 
 #: every name :func:`outcome_names` can give, in a fixed order
-OUTCOMES = ("ok",) + tuple(f"{s} {w}" for s in STAGES[1:] for w in ("outside support", "not reached")) + ("non-finite",)
+OUTCOMES = (("ok",) + tuple(f"{s} {w}" for s in STAGES[1:_FIRST_PATH_STAGE] for w in ("outside support", "not reached"))
+            + tuple(f"{s} {w}" for s in STAGES[_FIRST_PATH_STAGE:] for w in PATH_OUTCOMES.values()) + ("non-finite",))
 
 
 def outcome_counts(steps: StepBatch) -> dict[str, int]:
-    """{outcome name: how many} over a batch (every name of :data:`OUTCOMES`, zeros included)."""
+    """{outcome name: how many} over a batch (every name of :data:`OUTCOMES`, zeros included, and any
+    other status a path stage ended with)."""
     names = outcome_names(steps)
-    return {k: names.count(k) for k in OUTCOMES}
+    return {k: names.count(k) for k in OUTCOMES + tuple(sorted(set(names) - set(OUTCOMES)))}
 
 
 def random_step_goals(n: int, swing_leg: int, rng: np.random.Generator, length=(0.0, 0.12),
