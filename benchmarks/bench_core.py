@@ -119,19 +119,22 @@ def measure(fn, reps=3, max_s=None, warmup=0):
     """First call (compile + run) with its compile time from jax's events, ``warmup`` untimed
     calls, then the median of ``reps`` further calls (fewer, at least one, once they have taken
     ``max_s`` seconds in all): dict(first_call_s, compile_s, n_compiles, cache_hits, cache_misses,
-    run_s, reps)."""
+    run_s, cpu_s (the median process CPU time of those calls: less sensitive to other work on a
+    shared machine than the wall clock), reps)."""
     with CompileMeter() as cm:
         t = time.perf_counter()
         jax.block_until_ready(fn())
         first = time.perf_counter() - t
     for _ in range(warmup):
         jax.block_until_ready(fn())
-    ts = []
+    ts, cs = [], []
     while len(ts) < max(reps, 1) and not (ts and max_s is not None and sum(ts) > max_s):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn())
         ts.append(time.perf_counter() - t)
-    return {"first_call_s": first, **cm.as_dict(), "run_s": float(np.median(ts)), "reps": len(ts)}
+        cs.append(time.process_time() - c)
+    return {"first_call_s": first, **cm.as_dict(), "run_s": float(np.median(ts)), "cpu_s": float(np.median(cs)),
+            "reps": len(ts)}
 
 
 def core_problem(n=500, D=12, d=4, max_batch=4096, n_obs=8, seed=0):
@@ -218,6 +221,7 @@ def main(argv=None):
     ap.add_argument("--batches", default="", help="comma list of batch sizes (default: powers of 4 up to the caps)")
     ap.add_argument("--x64", action="store_true")
     ap.add_argument("--n-points", type=int, default=20)
+    ap.add_argument("--single-reps", type=int, default=30, help="calls of the single-path latency (median)")
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
@@ -241,10 +245,15 @@ def main(argv=None):
                fit_residual=ft["residual"])
 
     np_ = a.n_points
-    g = measure(lambda: sg.geodesic(m, QA[1], QB[1], n_points=np_).path, reps=5)
+    g = measure(lambda: sg.geodesic(m, QA[1], QB[1], n_points=np_).path, reps=a.single_reps)
     res["geodesic_compile_s"], res["geodesic_single_s"] = g["first_call_s"], g["run_s"]
-    c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path, reps=5)
+    res["geodesic_single_cpu_s"], res["geodesic_single_iterations"] = g["cpu_s"], int(
+        sg.geodesic(m, QA[1], QB[1], n_points=np_).iterations)
+    c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path, reps=a.single_reps)
     res["constrained_compile_s"], res["constrained_single_s"] = c["first_call_s"], c["run_s"]
+    res["constrained_single_cpu_s"], res["constrained_single_iterations"] = c["cpu_s"], int(
+        sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).iterations)
+    res["single_reps"] = a.single_reps
 
     out = Path(a.out) if a.out else Path(__file__).parent / "results" / f"core_{dev.platform}.json"
     out.parent.mkdir(parents=True, exist_ok=True)

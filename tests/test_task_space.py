@@ -43,11 +43,21 @@ def run(cap_model):
     return g, jax.jit(task_space_path)
 
 
+def bent(path, amount=0.1):
+    """The start bent sideways (+y) by amount * sin(pi s) and put back on the sphere: the geodesic runs
+    through the ball's centre, a saddle of the detour problem from which a local solver may end at
+    any stationary point (skillgeo.skill.plan starts from such bent paths for this reason)."""
+    p = np.asarray(path)
+    s = np.linspace(0.0, 1.0, len(p))
+    q = p + amount * np.sin(np.pi * s)[:, None] * np.array([0.0, 1.0, 0.0])
+    return jnp.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
+
+
 @pytest.mark.parametrize("r", [0.3, 0.5])
 def test_detour_around_a_cap_matches_the_analytic_shortest_path(cap_model, run, r):
     g, f = run
     solver = TaskSpaceConstrained(ball)
-    res = f(cap_model, g.path, solver, jnp.array([0.0, 0.0, 1.0, r]))
+    res = f(cap_model, bent(g.path), solver, jnp.array([0.0, 0.0, 1.0, r]))
     assert int(res.status) == Status.SUCCESS, sg.explain(res.status)
     p = np.asarray(res.path)
     dist = np.linalg.norm(p - [0, 0, 1], axis=1)

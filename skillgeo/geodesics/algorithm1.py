@@ -27,8 +27,10 @@ below a factor `MIN_SCALE` the path is at rest against the obstacles and counts 
 does a clear path whose length changed by <= `STALL_TOL` (relative) in `STALL_ITERS` iterations in
 a row (near the obstacles the forces and the safeguard can cycle forever).
 
-Cost per iteration: 3 frame evaluations at n points (+ n - 1 midpoints for the stick step) and an
-[n, m] point-obstacle distance matrix.
+Cost per iteration: 3 frame evaluations at n points (+ n - 1 midpoints for the stick step), an
+[n, m] point-obstacle distance matrix and one anchor evaluation at the n - 2 interior points
+(`skillgeo.geodesics.anchor`: an [n, N] distance row to the samples and N (2 D + D (D + 1) / 2)
+multiply-adds per point).
 """
 
 from __future__ import annotations

@@ -21,8 +21,12 @@ decide it.
 
 `off_manifold` = max |r| over a path's points and segment midpoints, in the data's units, is the
 certificate every path result carries; `default_manifold_tol` is the default threshold.
-Cost per point: a row of the [n, N] distance matrix (shared with the support test) and two
-[N d]-long matrix-vector products with the samples' frames (computed once per call, `anchor_field`).
+Cost per point (N samples, D ambient): a row of the [m, N] squared distances (shared with the
+support test), N exponentials and one row of the product of the weights with the field's table,
+N (2 D + D (D + 1) / 2) multiply-adds (D = 12, N = 500: 51 k; measured ~36 us for 18 points on one
+2-core CPU, of a stick/shorten iteration of ~75 us).  The field itself (N frame evaluations, an
+[N, N] distance matrix, N D^2 for the table) is derived once per model object by the API functions
+(`cached_anchor_field`), or once per call by the kernels when they are not given it.
 """
 
 from __future__ import annotations
@@ -31,27 +35,36 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.geodesics.path import frames, normal, safe_norm
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field", "anchor_residual", "anchor_step", "off_manifold",
-           "default_manifold_tol", "manifold_tolerance"]
+__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field",
+           "cached_anchor_field", "anchor_residual", "anchor_step", "off_manifold", "default_manifold_tol",
+           "manifold_tolerance"]
 
 # the anchor's kernel width: this many median sample spacings (about 10 samples carry the weight of
 # a point in 2-D data; a sample 5 widths farther than the nearest one weighs e^-25 of it)
 ANCHOR_WIDTH = 1.5
+_HIGHEST = jax.lax.Precision.HIGHEST  # full float32 products under a user's jit too (XLA:GPU's default is TF32)
 # default manifold_tol: this fraction of the samples' median nearest-neighbour spacing
 MANIFOLD_TOL_FRAC = 0.25
 
 
 class AnchorField(NamedTuple):
-    """What the anchor needs of a model, computed once per call (`anchor_field`): frames [N, D, d]
-    the learnt tangent frames at the training samples; coords [N, d] Q(x_i)^T x_i; spacing [] the
-    samples' median nearest-neighbour distance; width [] the kernel width h."""
+    """What the anchor needs of a model, computed once per model (`cached_anchor_field`) or call
+    (`anchor_field`): frames [N, D, d] the learnt tangent frames at the training samples; table
+    [2 D + D (D + 1) / 2, N] per sample the columns [x_i - x0, P_i (x_i - x0), upper triangle of P_i
+    (row-major)] with P_i = Q_i Q_i^T and x0 = centre (transposed: the layout XLA:CPU multiplies
+    fastest); centre [D] the samples' mean (offsets from it keep the float32 sums exact to a few
+    ulps of the data's extent, not of its distance from the origin); spacing [] the samples' median
+    nearest-neighbour distance; width [] the kernel width h."""
 
     frames: jax.Array
-    coords: jax.Array
+    table: jax.Array
+    centre: jax.Array
     spacing: jax.Array
     width: jax.Array
 
@@ -64,13 +77,40 @@ def sample_sq_distances(model: TangentModel, points: jax.Array) -> jax.Array:
     return jnp.maximum(d2, 0.0)
 
 
+def _symmetric_index(D: int) -> np.ndarray:
+    """[D D] for each entry (i, j) of a symmetric D x D matrix (row-major) its index in the
+    row-major upper triangle (`np.triu_indices`): a gather unpacks the triangle."""
+    idx = np.zeros((D, D), np.int32)
+    for k, (i, j) in enumerate(zip(*np.triu_indices(D))):
+        idx[i, j] = idx[j, i] = k
+    return idx.reshape(-1)
+
+
 def anchor_field(model: TangentModel) -> AnchorField:
-    """The `AnchorField` of a model (N frame evaluations and an [N, N] distance matrix)."""
+    """The `AnchorField` of a model (N frame evaluations, an [N, N] distance matrix, N D^2 for the
+    table)."""
     X = model.samples
+    D = X.shape[1]
     d2 = sample_sq_distances(model, X) + jnp.where(jnp.eye(X.shape[0], dtype=bool), jnp.inf, 0.0)
     spacing = jnp.median(jnp.sqrt(jnp.min(d2, axis=1)))
     F = frames(model, X)
-    return AnchorField(F, jnp.sum(F * X[:, :, None], axis=1), spacing, ANCHOR_WIDTH * spacing)
+    centre = jnp.mean(X, axis=0)
+    Y = X - centre
+    P = jnp.einsum("nDd,nEd->nDE", F, F, precision=_HIGHEST)
+    iu = np.triu_indices(D)
+    table = jnp.concatenate([Y, jnp.einsum("nDE,nE->nD", P, Y, precision=_HIGHEST), P[:, iu[0], iu[1]]], axis=1)
+    return AnchorField(F, table.T, centre, spacing, ANCHOR_WIDTH * spacing)
+
+
+_anchor_field_jit = jit(anchor_field)
+
+
+def cached_anchor_field(model: TangentModel) -> AnchorField:
+    """`anchor_field(model)` once per model object (`TangentModel.derived`: one small program on the
+    first call, then kept with the model), so that the API functions pass it to their programs
+    instead of deriving it in every call; a traced model (under a user's jit or grad) computes it
+    in place, so the field follows its theta and samples."""
+    return model.derived("anchor_field", _anchor_field_jit, anchor_field)
 
 
 def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
@@ -78,23 +118,24 @@ def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, 
     """r(p) [m, D] at points [m, D] (module docstring); field: `anchor_field(model)`; Q [m, D, d]:
     the learnt frames at the points and d2 [m, N]: `sample_sq_distances`, when already at hand.
 
-    Every sum over the samples is a matrix product (no [m, N, D] tensor): with c_i(p) = Q_i^T p - Q_i^T x_i,
-    sum_i w_i N_i (p - x_i) = (sum_i w_i) p - W X - sum_i w_i Q_i c_i(p)."""
-    X, F = model.samples, field.frames
-    N, D, d = F.shape
+    Every sum over the samples is one product of the weights [m, N] with the field's table (no
+    [m, N, D] tensor): with y = p - x0, S = sum_i w_i P_i and the weighted centroid c,
+    sum_i w_i N_i (p - x_i) = (p - c) - S y + sum_i w_i P_i (x_i - x0)."""
+    D = points.shape[-1]
     if d2 is None:
         d2 = sample_sq_distances(model, points)
     # Gaussian weights relative to the nearest sample (a point far from all data still has weights)
     z = (d2 - jax.lax.stop_gradient(jnp.min(d2, axis=1, keepdims=True))) / (field.width * field.width)
     w = jnp.exp(-z)
     w = w / jnp.sum(w, axis=1, keepdims=True)  # [m, N]
-    c = w @ X  # [m, D] weighted centroid
-    Fm = F.transpose(1, 0, 2).reshape(D, N * d)  # [D, N d]
-    coords = (points @ Fm).reshape(-1, N, d) - field.coords[None]  # [m, N, d] Q_i^T (p - x_i)
-    at_samples = (points - c) - (w[..., None] * coords).reshape(-1, N * d) @ Fm.T  # sum_i w_i N_i (p - x_i)
+    agg = jnp.einsum("mn,cn->cm", w, field.table, precision=_HIGHEST).T  # [m, 2 D + D (D + 1) / 2]
+    y = points - field.centre
+    to_centroid = y - agg[:, :D]  # p - c
+    S = jnp.take(agg[:, 2 * D:], _symmetric_index(D), axis=1).reshape(-1, D, D)
+    at_samples = to_centroid - jnp.sum(S * y[:, None, :], axis=2) + agg[:, D:2 * D]  # sum_i w_i N_i (p - x_i)
     if Q is None:
         Q = frames(model, points)
-    return 0.5 * (at_samples + normal(Q, points - c))  # + N(p) (p - c) = sum_i w_i N(p) (p - x_i)
+    return 0.5 * (at_samples + normal(Q, to_centroid))  # + N(p) (p - c) = sum_i w_i N(p) (p - x_i)
 
 
 def anchor_step(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,

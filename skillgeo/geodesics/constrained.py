@@ -37,7 +37,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import anchor_field
+from skillgeo.geodesics.anchor import AnchorField, anchor_field, cached_anchor_field
 from skillgeo.geodesics.algorithm1 import (
     Algorithm1, ConstrainedResult, PathConstraints, clearance, clearance_of,
 )
@@ -54,7 +54,7 @@ from skillgeo.manifold.model import TangentModel
 
 __all__ = ["ConstrainedResult", "ConstrainedGeodesic", "ClearStickShorten", "constrained_geodesic",
            "constrained_path", "constrained_paths", "clearance", "keep_segments_clear", "path_constraints",
-           "COARSE_TOL", "TIGHTEN_TOL", "MIN_CLEARANCE"]
+           "COARSE_TOL", "TIGHTEN_TOL", "MIN_CLEARANCE", "START_CLIP"]
 
 # the detour's tightening stops at moves <= this * length: Algorithm 1 polishes the path next
 # (1e-3 against 1e-6: the same lengths and clearances on 2 x 256 bench cases, 21 -> ~8 iterations)
@@ -64,6 +64,11 @@ TIGHTEN_TOL = 1e-3
 COARSE_TOL = 1e-4
 # the default clearance (2 ell) is at least this fraction of the model's support
 MIN_CLEARANCE = 1e-3
+# the geodesic phases clip the shorten step to half a spacing (`StickShorten.shorten_clip`): a whole one
+# (the geodesic's default) ends the coarse geodesic elsewhere and moves Algorithm 1's result (bench_core,
+# 64 pairs: in every phase, median iterations 7 -> 9, the slowest 309 -> 916; in the coarse phase only,
+# one path of 49 to another local optimum 8% longer)
+START_CLIP = 0.5
 
 
 def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
@@ -112,21 +117,26 @@ class ConstrainedGeodesic:
     n_points: int = 32
     init: str = "graph"
 
-    def anchored(self, model: TangentModel) -> "ConstrainedGeodesic":
-        """These settings with the model's `AnchorField` in every solver (once per call, inside the jit)."""
+    def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "ConstrainedGeodesic":
+        """These settings with the model's `AnchorField` in every solver (computed unless given or
+        already set: inside the jit, once per call)."""
         if self.algorithm1.anchor is not None:
             return self
-        field = anchor_field(model)
+        field = anchor_field(model) if field is None else field
         return dataclasses.replace(self, geodesic=self.geodesic.anchored(model, field),
                                    algorithm1=dataclasses.replace(self.algorithm1, anchor=field))
 
     def coarse(self) -> StickShorten:
         """Phase 1's solver: the geodesic to a coarse tolerance."""
-        return dataclasses.replace(self.geodesic, tol=jnp.maximum(self.geodesic.tol, COARSE_TOL))
+        return dataclasses.replace(self.polish(), tol=jnp.maximum(self.geodesic.tol, COARSE_TOL))
+
+    def polish(self) -> StickShorten:
+        """The geodesic phases' solver: `geodesic` with the shorten step clipped to `START_CLIP`."""
+        return dataclasses.replace(self.geodesic, shorten_clip=START_CLIP)
 
     def tighten(self) -> ClearStickShorten:
         """Phase 2's detour tightening."""
-        g = self.geodesic
+        g = self.polish()
         fields = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
         return ClearStickShorten(**{**fields, "tol": jnp.maximum(g.tol, TIGHTEN_TOL)})
 
@@ -163,7 +173,7 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
     c = path_constraints(method, model, geo.length, q_start, q_end, obstacles, mask)
 
     def polished(path):
-        return solve(method.geodesic, model, path, c, mode=mode).path
+        return solve(method.polish(), model, path, c, mode=mode).path
 
     path0, used_detour = geo.path, jnp.asarray(False)
     if not method.detour:
@@ -203,7 +213,7 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
         detour, found = jax.vmap(_detour, in_axes=(None, 0, 0, 0, None))(model, q_start, q_end, c, n)
         use_detour = need & found
         tight = solve(method.tighten(), model, detour, c, mode="staged", active=use_detour, sizes=sizes).path
-    polished = solve(method.geodesic, model, geo.path, c, mode="staged", active=~use_detour, sizes=sizes).path
+    polished = solve(method.polish(), model, geo.path, c, mode="staged", active=~use_detour, sizes=sizes).path
     path0 = jnp.where(use_detour[:, None, None], tight, polished) if method.detour else polished
     c = c._replace(detour=use_detour)
     s = solve(method.algorithm1, model, path0, c, mode="staged", sizes=sizes)
@@ -295,6 +305,6 @@ def constrained_geodesic(
                               bool(smoothing), bool(stick), bool(precondition)),
         clearance=cast(0.0 if clearance is None else clearance), skin=cast(skin),
         detour=bool(detour), n_points=int(n_points), init=init,
-    )
+    ).anchored(model, cached_anchor_field(model))
     out = _constrained_jit(model, qs, qe, in_dtype(obs, dt, raw=obstacles), mask, method, bool(differentiable))
     return guard_reverse_mode(out, model, q_start, q_end, obstacles, method, differentiable=bool(differentiable))

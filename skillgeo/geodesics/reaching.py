@@ -26,7 +26,9 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_residual, anchor_step, manifold_tolerance
+from skillgeo.geodesics.anchor import (
+    AnchorField, anchor_field, anchor_residual, anchor_step, cached_anchor_field, manifold_tolerance,
+)
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
 from skillgeo.geodesics.path import safe_norm
@@ -150,7 +152,8 @@ def project(model: TangentModel, q, *, n_steps: int = 60, alpha: float = 0.5) ->
     if qa.ndim not in (1, 2) or qa.shape[-1] != model.ambient_dim:
         raise ValueError(f"q: expected shape [{model.ambient_dim}] or [B, {model.ambient_dim}], got {qa.shape}")
     check_number(alpha, "alpha", high=1.0)
-    solver = Project(np.asarray(alpha, model.theta.dtype), check_count(n_steps, "n_steps"))
+    solver = Project(np.asarray(alpha, model.theta.dtype), check_count(n_steps, "n_steps"),
+                     anchor=cached_anchor_field(model))
     return _project_jit(model, jnp.asarray(qa, model.theta.dtype), solver)
 
 
@@ -305,7 +308,8 @@ def reach(
     dt = model.theta.dtype
     solver = Reach(fk, jnp.asarray(tol, dt), jnp.asarray(damping, dt),
                    jnp.asarray(default_max_step(model) if max_step is None else float(max_step), dt),
-                   jnp.asarray(model.support if support is None else float(support), dt), check_count(max_iter, "max_iter"))
+                   jnp.asarray(model.support if support is None else float(support), dt), check_count(max_iter, "max_iter"),
+                   anchor=cached_anchor_field(model))
     return _reach_jit(model, jnp.asarray(qs, dt), jnp.asarray(xg, dt), solver)
 
 

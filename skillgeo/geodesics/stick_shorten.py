@@ -32,9 +32,17 @@ in a row did not shorten it by more than that.  The loop stops there, when it re
 steps below 1e-6 (STALLED), or at max_iter; `finish` checks off_manifold again over the points
 and the segment midpoints (OFF_MANIFOLD).  Converged is never true for a stalled or off-manifold path.
 
+The anchor step is taken from the residual the state carries (evaluated at the accepted path, see
+`trial`): one evaluation of r per iteration, at the n - 2 interior points of the candidate (the
+endpoints' from `init`), which also serves the safeguard and the convergence test; `finish`
+evaluates only the segment midpoints.
+
 Cost per iteration: 2 frame evaluations at 2n - 1 points (the loop carries the frames), one
-[n, N] distance matrix to the samples (support test and anchor) and the anchor's two [n, N d]
-matrix products (measured on bench_core's CPU setting: 2x the iteration of the unanchored loop).
+[n, N] distance matrix to the samples (support test and anchor weights) and one anchor evaluation
+at n - 2 points: N (2 D + D (D + 1) / 2) multiply-adds per point (`skillgeo.geodesics.anchor`).
+Measured on bench_core's CPU setting (n = 20, D = 12, d = 4, N = 500, float32, 2 shared cores): an
+iteration ~75 us against ~31 us of the unanchored loop (the anchor ~40 us), at 17 median iterations
+against 28 (`shorten_clip`): per path 1.2-1.9x the unanchored loop's CPU time (single and batched).
 """
 
 from __future__ import annotations
@@ -47,13 +55,14 @@ import jax
 import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import (
-    AnchorField, anchor_field, anchor_step, manifold_tolerance, off_manifold, sample_sq_distances,
+    AnchorField, anchor_field, anchor_residual, manifold_tolerance, off_manifold, sample_sq_distances,
 )
 from skillgeo.geodesics.path import (
     clip_moves,
     err_manifold,
     frames,
     inv_laplacian,
+    normal,
     path_frames,
     path_length,
     safe_norm,
@@ -81,6 +90,7 @@ class GeodesicState(NamedTuple):
     scale: jax.Array  # [] step-size factor of the safeguard
     Q: jax.Array  # [n, D, d] tangent bases at the path's points
     Qm: jax.Array  # [n-1, D, d] and at its midpoints (carried: 2 frame evaluations per iteration)
+    r: jax.Array  # [n, D] the anchor residual at the points (carried: 1 evaluation per iteration)
 
 
 @partial(
@@ -122,9 +132,15 @@ def first_order_optimality(path: jax.Array, Q: jax.Array) -> jax.Array:
 
 
 REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path is at rest
+# the default `StickShorten.shorten_clip`: the shorten step moves each point at most this many mean
+# spacings (the stick and anchor steps half of one).  From a graph start the first iterations run at
+# this limit: on bench_core's 256 pairs a whole spacing against half of one takes the median
+# iterations 21 -> 17 at the same lengths (median 1e-7, max 1.6e-4 relative)
+SHORTEN_CLIP = 1.0
 
 #: (data, meta) fields of `StickShorten` (and of subclasses that add none)
-STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifold_tol", "optimality_tol", "anchor"],
+STICK_SHORTEN_FIELDS = (["tol", "eta_stick", "eta_length", "eta_anchor", "manifold_tol", "optimality_tol", "anchor",
+                         "shorten_clip"],
                         ["max_iter"])
 
 
@@ -145,6 +161,7 @@ class StickShorten:
     manifold_tol: jax.Array | float = 0.0
     optimality_tol: jax.Array | float = 1e-2
     anchor: AnchorField | None = None  # `anchor.anchor_field(model)` (set by `anchored`)
+    shorten_clip: jax.Array | float = SHORTEN_CLIP  # the shorten step's trust region, in mean spacings
 
     def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "StickShorten":
         """This solver with the model's `AnchorField` (computed unless given or already set): call it
@@ -173,21 +190,27 @@ class StickShorten:
     def init(self, model: TangentModel, path0: jax.Array, consts=None) -> GeodesicState:
         dt = path0.dtype
         Q0, Qm0 = path_frames(model, path0)
+        r0 = anchor_residual(model, self.anchor, path0, Q0)
         return GeodesicState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, dt), jnp.asarray(False), jnp.asarray(False),
                              path_length(path0), jnp.asarray(0), err_manifold(model, path0, Qm0),
-                             off_manifold(model, self.anchor, path0, Q0),
-                             jnp.asarray(1.0, dt), Q0, Qm0)
+                             jnp.max(safe_norm(r0)), jnp.asarray(1.0, dt), Q0, Qm0, r0)
 
     def trial(self, model: TangentModel, s: GeodesicState) -> jax.Array:
-        """One stick, one anchor and one shorten step from s.path, at the safeguard's scale: [n, D]."""
+        """One stick, one anchor and one shorten step from s.path, at the safeguard's scale: [n, D].
+
+        The normal steps come from what the state carries at s.path (frames, residual r): with
+        a = scale * eta_anchor, q <- q + (1 - a) stick_move - a N r(q).  That is the sequence "stick
+        step, then the anchor step at the moved point" to first order (r's derivative along the
+        normal space is N there, so the anchor undoes a normal stick move and a fraction a of it
+        stays undone), at one anchor evaluation per iteration instead of two."""
         Linv = inv_laplacian(s.path.shape[0], model.theta.dtype)
-        p = stick_step(model, s.path, s.Q, Linv, s.scale * self.eta_stick, Qm=s.Qm)
+        a = s.scale * self.eta_anchor
+        p = stick_step(model, s.path, s.Q, Linv, jnp.maximum(1.0 - a, 0.0) * s.scale * self.eta_stick, Qm=s.Qm)
+        p = p.at[1:-1].add(-clip_moves(a * normal(s.Q[1:-1], s.r[1:-1]), p))
         Q = frames(model, p)
-        step = anchor_step(model, self.anchor, p[1:-1], Q[1:-1])
-        p = p.at[1:-1].add(clip_moves(s.scale * self.eta_anchor * step, p))
         g = 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:])  # grad err_length
         g = tangential(Q[1:-1], g)
-        return p.at[1:-1].add(-clip_moves(s.scale * self.eta_length * tangential(Q[1:-1], Linv @ g), p))
+        return p.at[1:-1].add(-clip_moves(s.scale * self.eta_length * tangential(Q[1:-1], Linv @ g), p, self.shorten_clip))
 
     def step(self, model: TangentModel, s: GeodesicState, consts=None) -> GeodesicState:
         p = self.limit(s.path, self.trial(model, s), consts)
@@ -197,7 +220,9 @@ class StickShorten:
         L_ref = jnp.maximum(L, 1e-6 * model.support)  # length scale of the tests, floored
         d2 = sample_sq_distances(model, p)
         inside = jnp.all(jnp.min(d2, axis=1) <= model.support**2)
-        off = off_manifold(model, self.anchor, p, Q, d2)
+        # the endpoints are fixed: their residual is the one found by init
+        r = s.r.at[1:-1].set(anchor_residual(model, self.anchor, p[1:-1], Q[1:-1], d2[1:-1]))
+        off = jnp.max(safe_norm(r))
         tol_m = self.manifold_tolerance(model)
         floor = 1e-6 * L_ref * L_ref + (p.shape[0] - 1) * tol_m * tol_m
         ok = ((e <= 2.0 * s.err + floor) & jnp.isfinite(e) & inside & (off <= jnp.maximum(s.off, tol_m))
@@ -215,13 +240,14 @@ class StickShorten:
         return GeodesicState(keep(p, s.path), s.it + 1, moved, rest, rest & optimal,
                              jnp.where(ok, jnp.minimum(L, s.best), s.best), since,
                              keep(self.reference_err(e, s.err), s.err), keep(off, s.off), scale, keep(Q, s.Q),
-                             keep(Qm, s.Qm))
+                             keep(Qm, s.Qm), keep(r, s.r))
 
     def terminate(self, model: TangentModel, s: GeodesicState, consts=None) -> jax.Array:
         return s.rest | (s.it >= self.max_iter) | (s.scale < 1e-6)
 
     def finish(self, model: TangentModel, s: GeodesicState, consts=None) -> GeodesicResult:
-        err, off, opt = path_certificates(model, self.anchor, s.path, s.Q, s.Qm)
+        # the points' residuals are in the state (init, then every accepted iteration): the midpoints remain
+        err, off, opt = path_certificates(model, self.anchor, s.path, s.Q, s.Qm, r=s.r)
         status = path_status(model, s.path, err, s.converged & (off <= self.manifold_tolerance(model)),
                              s.rest | (s.scale < 1e-6), off > self.manifold_tolerance(model))
         return GeodesicResult(
@@ -236,13 +262,18 @@ class StickShorten:
         )
 
 
-def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None):
+def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=None, r=None):
     """(err_M [], off_manifold [] over points and midpoints, first-order optimality []) of path [n, D]
-    (field: `anchor.anchor_field(model)`; frames Q [n, D, d], Qm [n-1, D, d] computed when None)."""
+    (field: `anchor.anchor_field(model)`; frames Q [n, D, d], Qm [n-1, D, d] computed when None;
+    r [n, D]: the anchor residual at the points when at hand, then only the midpoints are evaluated)."""
     if Q is None or Qm is None:
         Q, Qm = path_frames(model, path)
-    pts = jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
-    return err_manifold(model, path, Qm), off_manifold(model, field, pts, jnp.concatenate([Q, Qm])), first_order_optimality(path, Q)
+    mids = 0.5 * (path[1:] + path[:-1])
+    if r is None:
+        off = off_manifold(model, field, jnp.concatenate([path, mids]), jnp.concatenate([Q, Qm]))
+    else:
+        off = jnp.maximum(jnp.max(safe_norm(r)), off_manifold(model, field, mids, Qm))
+    return err_manifold(model, path, Qm), off, first_order_optimality(path, Q)
 
 
 def endpoints_outside(model: TangentModel, path: jax.Array) -> jax.Array:

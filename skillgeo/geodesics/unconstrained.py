@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from skillgeo._jit import jit
+from skillgeo.geodesics.anchor import cached_anchor_field
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.initial import INITS, initial_path
 from skillgeo.geodesics.inputs import check_choice, check_count, check_endpoints, check_number, guard_reverse_mode
@@ -92,6 +93,7 @@ def geodesic(
     check_choice(init, "init", INITS)
     qs, qe = check_endpoints(model, q_start, q_end, n_points)
     solver = stick_shorten_solver(model, tol, eta_stick, eta_length, max_iter)
+    solver = solver.anchored(model, cached_anchor_field(model))  # the field once per model object
     out = _geodesic_jit(model, qs, qe, solver, int(n_points), init, bool(differentiable))
     return guard_reverse_mode(out, model, q_start, q_end, solver, differentiable=bool(differentiable))
 

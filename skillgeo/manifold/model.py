@@ -106,6 +106,19 @@ class TangentModel:
     def n_rbf(self) -> int:
         return self.centres.shape[0]
 
+    def derived(self, name: str, compute, traced=None):
+        """compute(self) once per model object: kept in the object (a memo, not a pytree field, so a
+        model rebuilt by `dataclasses.replace`, a tree map or `load` derives its own, and it can never
+        go stale: the fields are frozen).  A model with traced leaves (inside a jit or grad) is never
+        memoised: it returns (traced or compute)(self), computed in place.  For quantities of the
+        samples and theta that every call would otherwise derive again (the geodesics' data anchor)."""
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(self)):
+            return (traced or compute)(self)
+        memo = self.__dict__.setdefault("_derived", {})  # frozen dataclass: its __dict__ is still writable
+        if name not in memo:
+            memo[name] = compute(self)
+        return memo[name]
+
 
 def features(model: TangentModel, x: jax.Array) -> jax.Array:
     """[f] radial basis features of one point x [D]."""
