@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["rbf_features", "choose_centres", "kmeans"]
+__all__ = ["rbf_features", "choose_centres", "kmeans", "nearest_centre"]
 
 
 def rbf_features(x: jax.Array, centres: jax.Array, width: jax.Array, normalized: bool = True) -> jax.Array:
@@ -44,11 +44,43 @@ def rbf_features(x: jax.Array, centres: jax.Array, width: jax.Array, normalized:
     return jnp.concatenate([jnp.exp(logits), jnp.ones((1,), logits.dtype)])
 
 
+def _exact_sq_dists(X: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """[m, k] squared distances sum_D (x - c)^2, summed as the reference k-means always summed them."""
+    return np.sum((X[:, None, :] - centres[None]) ** 2, axis=-1)
+
+
+def nearest_centre(X: np.ndarray, centres: np.ndarray, xx: np.ndarray | None = None) -> np.ndarray:
+    """labels [n]: argmin_j ||x_i - c_j||^2 (first index on ties), exactly as `np.argmin` of
+    `_exact_sq_dists`, at the cost of one matrix product.
+
+    The expansion ||x||^2 - 2 x.c + ||c||^2 (a BLAS product, no [n, k, D] temporary) differs
+    from the exactly summed distances by at most b = 8 (D + 4) eps (||x||^2 + max ||c||^2);
+    where its two smallest values are more than 2 b apart both orders agree, and the few rows
+    closer than that (near-ties) are recomputed the exact way.  So the labels, and hence the
+    centroids, are the reference k-means' ones to the last bit.
+    """
+    xx = np.sum(X * X, axis=1) if xx is None else xx
+    cc = np.sum(centres * centres, axis=1)
+    approx = xx[:, None] - 2.0 * (X @ centres.T) + cc[None, :]
+    lab = np.argmin(approx, axis=1)
+    if centres.shape[0] > 1:
+        two = np.partition(approx, 1, axis=1)[:, :2]
+        bound = 8.0 * (X.shape[1] + 4) * np.finfo(X.dtype).eps * (xx + cc.max())
+        near = np.nonzero(two[:, 1] - two[:, 0] <= 2.0 * bound)[0]
+        for s in range(0, len(near), 4096):
+            rows = near[s:s + 4096]
+            lab[rows] = np.argmin(_exact_sq_dists(X[rows], centres), axis=1)
+    return lab
+
+
 def kmeans(X: np.ndarray, k: int, rng: np.random.Generator, iters: int = 100) -> np.ndarray:
     """k-means centroids [k, D] of X [n, D]: k-means++ seeding then Lloyd iterations.
 
-    Empty clusters are re-seeded at the point farthest from its centroid.
+    Empty clusters are re-seeded at the point farthest from its centroid.  The assignment step
+    is `nearest_centre` (one matrix product per iteration, exact labels), so n = 1e5 samples
+    cost ~n k D flops per iteration, not an [n, k, D] temporary.
     """
+    X = np.asarray(X, dtype=float)
     n = X.shape[0]
     centres = np.empty((k, X.shape[1]))
     centres[0] = X[rng.integers(n)]
@@ -57,16 +89,17 @@ def kmeans(X: np.ndarray, k: int, rng: np.random.Generator, iters: int = 100) ->
         p = d2 / d2.sum() if d2.sum() > 0 else np.full(n, 1.0 / n)
         centres[i] = X[rng.choice(n, p=p)]
         d2 = np.minimum(d2, np.sum((X - centres[i]) ** 2, axis=1))
+    xx = np.sum(X * X, axis=1)
     for _ in range(iters):
-        dist = np.sum((X[:, None, :] - centres[None]) ** 2, axis=-1)
-        lab = np.argmin(dist, axis=1)
+        lab = nearest_centre(X, centres, xx)
         new = centres.copy()
         for j in range(k):
             m = lab == j
             if m.any():
                 new[j] = X[m].mean(axis=0)
             else:
-                far = np.argmax(dist[np.arange(n), lab])
+                # the farthest point from its assigned centroid (the reference's dist[arange(n), lab])
+                far = np.argmax(np.sum((X[:, None, :] - centres[lab][:, None, :]) ** 2, axis=-1)[:, 0])
                 new[j] = X[far]
                 lab[far] = j
         if np.allclose(new, centres):

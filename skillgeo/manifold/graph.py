@@ -41,17 +41,18 @@ def _temporal_pairs(traj: np.ndarray) -> np.ndarray:
     return np.stack([i, i + 1], axis=1)
 
 
-def _bottleneck_radius(points: np.ndarray, forced: np.ndarray) -> float:
-    """Smallest radius r for which {||p_i - p_j|| <= r} plus `forced` is connected.
+def _bottleneck_radius(tree: cKDTree, points: np.ndarray, forced: np.ndarray) -> tuple[float, np.ndarray]:
+    """(r, d_nn): the smallest radius r for which {||p_i - p_j|| <= r} plus `forced` is connected,
+    and every point's nearest-neighbour distance d_nn [n] (the second column of the k-NN query).
 
-    This is the largest edge of a minimum spanning tree in which the forced
-    edges cost nothing; a growing-radius search converges to exactly this value.
+    r is the largest edge of a minimum spanning tree in which the forced edges cost nothing; a
+    growing-radius search converges to exactly this value.  The MST is taken over the k-NN graph
+    (k = 16, doubled until connected), whose MST is the full graph's when it is connected.
     """
     n = len(points)
-    tree = cKDTree(points)
     k = min(n, 16)
     while True:
-        dist, idx = tree.query(points, k=k)
+        dist, idx = tree.query(points, k=k, workers=-1)
         rows = np.repeat(np.arange(n), k - 1)
         cols = idx[:, 1:].ravel()
         w = dist[:, 1:].ravel()
@@ -70,7 +71,7 @@ def _bottleneck_radius(points: np.ndarray, forced: np.ndarray) -> float:
     if n_comp > 1:  # only possible when k == n: the k-NN graph is complete
         raise AssertionError("complete graph is disconnected")  # pragma: no cover
     mst = minimum_spanning_tree(g)
-    return float(mst.data.max()) if mst.nnz else 0.0
+    return (float(mst.data.max()) if mst.nnz else 0.0), dist[:, 1]
 
 
 def neighborhood_graph(
@@ -130,10 +131,9 @@ def neighborhood_graph(
 
     tree = cKDTree(P)
     if radius is None:
-        r_star = _bottleneck_radius(P, forced)
+        r_star, d_nn = _bottleneck_radius(tree, P, forced)
         if start_radius is None:
-            d_nn, _ = tree.query(P, k=2)
-            start_radius = float(d_nn[:, 1].max())
+            start_radius = float(d_nn.max())
             if len(forced):
                 # Samples with a temporal neighbour are never isolated.
                 start_radius = min(start_radius, r_star)
@@ -153,7 +153,11 @@ def neighborhood_graph(
     allp = np.concatenate([pairs.reshape(-1, 2), forced]).astype(np.int64)
     allp = np.sort(allp, axis=1)
     allp = allp[allp[:, 0] != allp[:, 1]]
-    edges = np.unique(allp, axis=0) if len(allp) else allp.reshape(0, 2)
+    # unique rows sorted by (i, j), as np.unique(axis=0) gave them: a sort of the int64 codes
+    # i n + j and a mask of repeats (several times faster than a row-wise unique at 1e6 edges)
+    codes = np.sort(allp[:, 0] * n + allp[:, 1])
+    codes = codes[np.concatenate([[True], codes[1:] != codes[:-1]])] if len(codes) else codes
+    edges = np.stack([codes // n, codes % n], axis=1)
 
     g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     n_comp, _ = connected_components(g, directed=False)
