@@ -20,13 +20,19 @@ nao_walk:
   n_shift: 16
   min_apex: 0.015
   n_obstacle: 16
-  ball_radius: 0.015
+  ball_radius: 0.015     # the former ball scene's (unused by the experiment)
   ball_margin: 0.01
+  obstacle_kinds: [post] # skillgeo.robots.nao.leg_obstacles: a post beside the start foot; box: a low box ahead of the support foot
+  post_radius: 0.004
+  box_height: 0.025
+  obstacle_gap: 0.004    # each this far from the swing's start and goal footprints
+  obstacle_margin: 0.003 # task space: every leg geom keeps this clearance
+  joint_margin: 0.008    # joint-space points: poses whose leg geoms come within this of an obstacle
   rows_per_segment: 5
   n_substeps: 10
   settle_steps: 250
   mjx_float32: false
   n_cpu_compare: 8
   n_baseline: 4
-  render_frames: 5      # offscreen frames of a step over the ball (skipped without GL)
+  render_frames: 5      # offscreen frames of a step past the obstacles (skipped without GL)
   figures: true

@@ -19,9 +19,17 @@ class NaoWalkConfig:
     500 points per manifold); apex range widened to ``apex`` so that the swing manifold contains the
     higher steps obstacle avoidance needs (paper Fig. 8: ~2 -> ~5 cm).  ``data_dir``: load/save
     ``nao_left.npz``/``nao_right.npz`` there (None: generate in memory).  ``render_frames``: poses
-    per row of the offscreen-rendered step over the ball (``fig7_step_over_ball.png``; 0: none; a
+    per row of the offscreen-rendered step past the obstacles (``fig7_step_past_obstacles.png``; 0: none; a
     machine without offscreen GL records ``render.skipped`` instead).  The defaults run on a 2-core
     CPU in a few minutes; ``n_steps=4096`` for a GPU.
+
+    Obstacles (:mod:`skillgeo.robots.nao.leg_obstacles`): ``n_obstacle`` left steps that move the foot
+    out, each with the ``obstacle_kinds`` of: a post of ``post_radius`` ("post") and a low box of
+    ``box_height`` ("box"; it sits in a 6 mm notch, below the swing foot's MuJoCo tracking error), each ``obstacle_gap``
+    from the start and goal footprints; the task-space method keeps every leg geom ``obstacle_margin``
+    away, the joint-space method's obstacle points are the poses within ``joint_margin``.
+    ``ball_radius`` / ``ball_margin``: the former ball scene's (``skillgeo.robots.nao.obstacles``), not
+    used by the experiment any more.
     """
 
     data_dir: str | None = None
@@ -44,6 +52,12 @@ class NaoWalkConfig:
     n_obstacle: int = field(default=8, metadata={"range": (0, 10**6)})
     ball_radius: float = field(default=0.015, metadata={"range": (1e-4, 0.2)})
     ball_margin: float = field(default=0.01, metadata={"range": (0.0, 0.2)})
+    obstacle_kinds: tuple[str, ...] = field(default=("post",), metadata={"choices": ("post", "box")})
+    post_radius: float = field(default=0.004, metadata={"range": (1e-4, 0.1)})
+    box_height: float = field(default=0.025, metadata={"range": (1e-3, 0.2)})
+    obstacle_gap: float = field(default=0.004, metadata={"range": (0.0, 0.05)})
+    obstacle_margin: float = field(default=0.003, metadata={"range": (0.0, 0.05)})
+    joint_margin: float = field(default=0.008, metadata={"range": (0.0, 0.1)})
     rows_per_segment: int = field(default=5, metadata={"range": (1, 100)})
     n_substeps: int = field(default=10, metadata={"range": (1, 1000)})
     settle_steps: int = field(default=250, metadata={"range": (0, 10**6)})

@@ -1,7 +1,8 @@
 """The Nao walking experiment (paper section IV) end to end: `run(cfg, ctx) -> metrics`.
 
 Chains the `stages` (data, skill manifolds, CV of the dimension, random steps and their
-numerical-optimisation baselines, ball avoidance, MJX validation, C MuJoCo agreement) and the
+numerical-optimisation baselines, obstacle avoidance (a post and a low box), MJX validation, C MuJoCo
+agreement and the obstacle swings with colliding obstacles) and the
 `plots`; every stage returns its part of the metrics and is a checkpoint of the run
 (`RunContext.stage`: datasets as .npz, models through `skillgeo.save`, step and rollout records
 pickled), so an interrupted run resumes after its last finished stage.  :class:`NaoWalkConfig`
@@ -98,7 +99,7 @@ def run(cfg: NaoWalkConfig, ctx) -> dict:
     roll, M["mjx"], M["mjx_obstacle"] = ctx.stage("mjx", lambda: stages.mjx_validation(cfg, steps, obst), *PICKLE)
 
     ctx.log("cpu")
-    M["cpu_agreement"] = ctx.stage("cpu", lambda: stages.cpu_agreement(cfg, roll))
+    M["cpu_agreement"] = ctx.stage("cpu", lambda: stages.cpu_agreement(cfg, roll, obst))
 
     ctx.log("figures")
     if cfg.figures:

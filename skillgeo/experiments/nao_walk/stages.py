@@ -2,8 +2,8 @@
 
 ``data`` -> ``learn`` (the four skill manifolds) -> ``cross_validation`` (of the dimension) ->
 ``random_steps`` (+ ``baselines``: numerical optimisation of the same steps) -> ``obstacles`` (left
-swings around a ball) -> ``mjx_validation`` (all steps in MJX) -> ``cpu_agreement`` (C MuJoCo on a
-subset).  The intermediate results travel as the small records below; `experiment.run` chains them.
+swings past a post and a low box, :mod:`.obstacle_scene`) -> ``mjx_validation`` (all steps in MJX)
+-> ``cpu_agreement`` (C MuJoCo on a subset, and the obstacle swings with colliding obstacles).  The intermediate results travel as the small records below; `experiment.run` chains them.
 Run under float64 (the runner enables it).
 """
 
@@ -17,11 +17,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo.experiments.nao_walk import obstacle_scene
+from skillgeo.experiments.nao_walk.obstacle_scene import Obstacles
+from skillgeo.experiments.nao_walk.summary import stats
 from skillgeo.manifold.select import cv_dimension
 from skillgeo.robots import nao
 from skillgeo.robots.nao import data as nd
 from skillgeo.robots.nao import generate as gen
-from skillgeo.robots.nao import obstacles as obs
 from skillgeo.robots.nao import rollout as ro
 from skillgeo.robots.nao import skills as sk
 from skillgeo.robots.nao import steps as nst
@@ -30,16 +32,6 @@ __all__ = [
     "RandomSteps", "Obstacles", "Rollouts", "stats", "data", "learn", "cross_validation", "step_options",
     "random_steps", "baselines", "obstacles", "mjx_validation", "cpu_agreement",
 ]
-
-
-def stats(x) -> dict:
-    """``{n, median, p90, max, mean}`` of the finite values of ``x`` (``{"n": 0}`` if none)."""
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    if not len(x):
-        return {"n": 0}
-    return {"n": int(len(x)), "median": float(np.median(x)), "p90": float(np.percentile(x, 90)),
-            "max": float(x.max()), "mean": float(x.mean())}
 
 
 def data(cfg, seed: int) -> tuple[dict, dict]:
@@ -162,71 +154,11 @@ def baselines(cfg, steps: RandomSteps, timing: dict) -> dict:
     return out
 
 
-@dataclasses.dataclass(frozen=True)
-class Obstacles:
-    """Successful left swings with a ball under their midpoint, and both avoidance methods.
-
-    ``base``: the unconstrained step batch ``[K]``; ``centre [K, 3]``, ``radius [K]`` the ball
-    (support frame); ``ball_world [K, 4]`` centre (world) + radius; ``sole``, ``sole_joint``,
-    ``sole_task`` ``[K, P, 3]`` the swing-sole paths (unconstrained, joint-space points, task-space
-    FK); ``steps``: ``{"joint", "task"}`` the re-timed step batches of the avoiding swings."""
-
-    base: object
-    centre: np.ndarray
-    radius: np.ndarray
-    ball_world: np.ndarray
-    sole: np.ndarray
-    sole_joint: np.ndarray
-    sole_task: np.ndarray
-    steps: dict
-
-    @property
-    def n(self) -> int:
-        return len(self.radius)
-
-
-def obstacles(cfg, skills, steps: RandomSteps, seed: int) -> tuple[Obstacles, dict]:
-    """Avoid a ball across the first ``cfg.n_obstacle`` successful left swings, by joint-space obstacle
-    points (the paper's; pool from ``default_rng(seed + 3)``) and in task space via FK."""
-    leg, opts = 0, steps.opts
-    no = min(cfg.n_obstacle, steps.half[0])
-    ok_idx = np.nonzero(np.asarray(steps.batches[0].status) == 0)[0][:no]
-    base = jax.tree_util.tree_map(lambda a: a[ok_idx], steps.batches[0])
-    sole = np.asarray(base.sole)[:, :cfg.n_swing]
-    mid = cfg.n_swing // 2
-    centre = sole[:, mid].copy()
-    centre[:, 2] -= 0.5 * cfg.ball_radius  # the unconstrained sole passes through the ball
-    radius = np.full(len(ok_idx), cfg.ball_radius)
-    pool = obs.obstacle_pool(skills, leg, np.random.default_rng(seed + 3), n_geodesics=32, opts=opts)
-    t = time.perf_counter()
-    ra, _, mask = obs.avoid_joint_space(skills, leg, base, centre, radius, pool, margin=cfg.ball_margin, opts=opts)
-    jax.block_until_ready(ra.path)
-    ta = time.perf_counter() - t
-    t = time.perf_counter()
-    pb, _ = obs.avoid_task_space(skills, leg, base, centre, radius, margin=cfg.ball_margin, opts=opts)
-    jax.block_until_ready(pb)
-    tbk = time.perf_counter() - t
-    sole_a = np.asarray(gen.sole_paths(ra.path, leg))
-    sole_b = np.asarray(gen.sole_paths(pb, leg))
-
-    def clear(sp):
-        return np.linalg.norm(sp - centre[:, None], axis=-1).min(1) - radius
-
-    m = {
-        "n_cases": int(len(ok_idx)), "ball_radius_m": cfg.ball_radius, "margin_m": cfg.ball_margin,
-        "n_obstacle_points": stats(mask.sum(1)),
-        "unconstrained": {"clearance_m": stats(clear(sole)), "apex_m": stats(sole[:, :, 2].max(1))},
-        "joint_space_points": {"clearance_m": stats(clear(sole_a)), "apex_m": stats(sole_a[:, :, 2].max(1)),
-                               "constraint_ok_joint_space": float(np.mean(np.asarray(ra.constraint_ok))),
-                               "length_ratio": stats(np.asarray(ra.length) / np.asarray(ra.geodesic_length)),
-                               "seconds_incl_compile": ta},
-        "task_space_fk": {"clearance_m": stats(clear(sole_b)), "apex_m": stats(sole_b[:, :, 2].max(1)),
-                          "seconds_incl_compile": tbk},
-    }
-    avoid = {"joint": gen.with_swing(skills, leg, base, ra.path, opts), "task": gen.with_swing(skills, leg, base, pb, opts)}
-    sup0 = gen.default_support_xy(0)
-    ball_world = np.concatenate([centre[:, :2] + sup0, centre[:, 2:], radius[:, None]], 1)
-    return Obstacles(base, centre, radius, ball_world, sole, sole_a, sole_b, avoid), m
+def obstacles(cfg, skills, steps: RandomSteps, seed: int):
+    """A post and a low box that the swing leg must really avoid, avoided by joint-space obstacle points
+    (the paper's) and in task space via the FK (:mod:`skillgeo.experiments.nao_walk.obstacle_scene`):
+    ``(Obstacles, metrics)``."""
+    return obstacle_scene.obstacles(cfg, skills, steps.opts, seed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -270,8 +202,8 @@ def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, 
         gws.append(gw)
         legs_all.append(np.full(half[leg], leg))
     n_std = cfg.n_steps
-    for k in ("unconstrained", "joint", "task"):
-        b = obst.base if k == "unconstrained" else obst.steps[k]
+    for k in obstacle_scene.METHODS:
+        b = obst.batch(k)
         q, tg, gw = _play(b, np.zeros(no, int), np.asarray(obst.base.goal))
         qs.append(q)
         tgs.append(tg)
@@ -281,7 +213,7 @@ def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, 
     TG = np.concatenate(tgs)
     GW = np.concatenate(gws)
     LG = np.concatenate(legs_all)
-    BALL = np.concatenate([np.zeros((n_std, 4)), np.tile(obst.ball_world, (3, 1))])
+    BALL = np.zeros((len(Q0), 4))  # the obstacles collide in C MuJoCo (`cpu_agreement`), not here
     tm: dict = {}
     o = ro.rollout_batch(mx, mjm, Q0, TG, LG, GW, BALL, ropts, timing=tm)
     t_first, t_run = tm["compile_s"], tm["run_s"]
@@ -301,26 +233,22 @@ def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, 
         "rollouts_per_s": len(Q0) / t_run, "simulated_seconds_per_rollout": n_rows * ropts.n_substeps * float(mjm.opt.timestep),
     }
     ob = {}
-    for j, k in enumerate(("unconstrained", "joint", "task")):
+    for j, k in enumerate(obstacle_scene.METHODS):
         sl = slice(n_std + j * no, n_std + (j + 1) * no)
-        ob[k] = {"ball_contacts_sole_point": int(od["ball_contact"][sl].sum()),
-                 "ball_min_dist_m": stats(od["ball_min_dist"][sl]), "ball_box_contacts": int((od["ball_box_dist"][sl] < 0).sum()),
-                 "stable": int(od["stable"][sl].sum()), "foot_error_m": stats(od["foot_error"][sl])}
-    hit = od["ball_contact"][n_std:n_std + no]
-    for k in ("joint", "task"):
-        j = 1 if k == "joint" else 2
-        sl = od["ball_contact"][n_std + j * no:n_std + (j + 1) * no]
-        ob[k]["contacts_among_unconstrained_hits"] = int(sl[hit].sum())
-    ob["n_unconstrained_hits"] = int(hit.sum())
+        ob[k] = {"stable": int(od["stable"][sl].sum()), "foot_error_m": stats(od["foot_error"][sl]),
+                 "note": "played without the obstacles; contacts: cpu.obstacle_scene"}
     return Rollouts(od, n_std, Q0, TG, LG, GW, mjm, ropts, t_run), m, ob
 
 
-def cpu_agreement(cfg, roll: Rollouts) -> dict:
-    """C MuJoCo rollouts of ``cfg.n_cpu_compare`` evenly spaced random steps against their MJX outcomes."""
+def cpu_agreement(cfg, roll: Rollouts, obst: Obstacles | None = None) -> dict:
+    """C MuJoCo rollouts of ``cfg.n_cpu_compare`` evenly spaced random steps against their MJX outcomes,
+    and (``obst`` given) every obstacle swing with the obstacles as colliding geoms
+    (``obstacle_scene``: contacts with any robot geom, stability, foot error)."""
     n_std, od = roll.n_random, roll.outcomes
     nc = min(cfg.n_cpu_compare, n_std)
     idx = np.linspace(0, n_std - 1, nc).astype(int)
     c = ro.cpu_outcomes(roll.mjm, roll.qpos0[idx], roll.targets[idx], roll.legs[idx], roll.goals_world[idx], roll.opts)
     return {"n": int(nc), "agreement_rate": float(np.mean(c["stable"] == od["stable"][idx])),
             "max_foot_error_diff_m": float(np.nanmax(np.abs(c["foot_error"] - od["foot_error"][idx]))),
-            "cpu_s_per_rollout": c["seconds"] / nc, "mjx_s_per_rollout_batched": roll.run_s / len(roll.qpos0)}
+            "cpu_s_per_rollout": c["seconds"] / nc, "mjx_s_per_rollout_batched": roll.run_s / len(roll.qpos0),
+            **({} if obst is None else {"obstacle_scene": obstacle_scene.scene_validation(cfg, obst)})}

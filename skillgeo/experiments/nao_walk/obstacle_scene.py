@@ -1,0 +1,148 @@
+"""The obstacle part of the Nao walking experiment: a post and a low box that the swing leg must
+really avoid (:mod:`skillgeo.robots.nao.leg_obstacles` says why these, and how), both avoidance
+methods, and their validation in C MuJoCo with the obstacles as colliding geoms
+(:mod:`skillgeo.robots.nao.scene`).  Called by the ``obstacles`` and ``cpu`` stages of
+:mod:`skillgeo.experiments.nao_walk.stages`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from skillgeo.experiments.nao_walk.summary import stats as _stats
+
+__all__ = ["Obstacles", "obstacles", "scene_validation", "METHODS"]
+
+#: the swings played per obstacle case, in rollout order
+METHODS = ("unconstrained", "joint", "task")
+
+
+@dataclasses.dataclass(frozen=True)
+class Obstacles:
+    """Left swings that move the foot out past a post and a low box, and both avoidance methods.
+
+    ``base``: the unconstrained step batch ``[K]``; ``obstacles``: their
+    :class:`~skillgeo.robots.nao.leg_obstacles.ObstacleSet` (frame S); ``capsules_world [K, m, 7]``,
+    ``boxes_world [K, k, 6]``; ``sole``, ``sole_joint``, ``sole_task [K, P, 3]`` the swing-sole paths
+    (unconstrained, joint-space points, task space via the FK); ``clearance``: ``{method: [K, P]}``
+    the smallest leg-obstacle distance per pose; ``steps``: ``{"joint", "task"}`` the step batches
+    of the avoiding swings."""
+
+    base: object
+    obstacles: object
+    capsules_world: np.ndarray
+    boxes_world: np.ndarray
+    sole: np.ndarray
+    sole_joint: np.ndarray
+    sole_task: np.ndarray
+    clearance: dict
+    steps: dict
+
+    @property
+    def n(self) -> int:
+        return int(self.capsules_world.shape[0])
+
+    def batch(self, method: str):
+        return self.base if method == "unconstrained" else self.steps[method]
+
+
+def obstacles(cfg, skills, opts, seed: int):
+    """``cfg.n_obstacle`` obstacle steps (targets from ``default_rng(seed + 5)``; the pool of joint-space
+    candidates from ``default_rng(seed + 3)``), their obstacles and both avoidance methods:
+    ``(Obstacles, metrics)``."""
+    from skillgeo.robots.nao import generate as gen
+    from skillgeo.robots.nao import leg_obstacles as lo
+    from skillgeo.robots.nao import obstacles as obs
+    from skillgeo.robots.nao import scene
+
+    leg = 0
+    s, g = lo.obstacle_steps(cfg.n_obstacle, np.random.default_rng(seed + 5))
+    allb = gen.generate_steps(skills, leg, s, g, opts=opts)
+    ok = np.nonzero(np.asarray(allb.status) == 0)[0]
+    base = jax.tree_util.tree_map(lambda a: a[ok], allb)
+    swing = jnp.asarray(base.leg[:, :opts.n_swing])
+    ob = lo.place_obstacles(swing, leg, post_radius=cfg.post_radius, post_gap=cfg.obstacle_gap,
+                            box_gap=cfg.obstacle_gap, box_height=cfg.box_height,
+                            which=tuple(cfg.obstacle_kinds))
+    pool = obs.obstacle_pool(skills, leg, np.random.default_rng(seed + 3), n_geodesics=32, opts=opts)
+    t = time.perf_counter()
+    rj, _, mask = lo.avoid_joint_space(skills, leg, swing, ob, pool, margin=cfg.joint_margin)
+    jax.block_until_ready(rj.path)
+    tj = time.perf_counter() - t
+    t = time.perf_counter()
+    rt = lo.avoid_task_space(skills.swing(leg), leg, swing, ob, margin=cfg.obstacle_margin)
+    jax.block_until_ready(rt.path)
+    tt = time.perf_counter() - t
+    clear = {"unconstrained": lo.leg_clearance(swing, leg, ob), "joint": lo.leg_clearance(rj.path, leg, ob),
+             "task": lo.leg_clearance(rt.path, leg, ob)}
+    soles = {k: np.asarray(gen.sole_paths(p, leg)) for k, p in (("unconstrained", swing), ("joint", rj.path),
+                                                                 ("task", rt.path))}
+    sup = gen.default_support_xy(leg)
+    cw, bw = zip(*(scene.to_world(ob.capsules[k], ob.boxes[k], sup) for k in range(len(ok))))
+
+    def method_metrics(k, res, secs):
+        m = {"leg_clearance_m": _stats(clear[k].min(1)), "apex_m": _stats(soles[k][:, :, 2].max(1)),
+             "hit_cases_leg_proxies": int((clear[k].min(1) < 0).sum())}
+        if res is not None:
+            st = np.asarray(res.status)
+            m.update({"status_counts": {str(int(v)): int((st == v).sum()) for v in np.unique(st)},
+                      "length_ratio": _stats(np.asarray(res.length) / np.asarray(path_len(swing))),
+                      "seconds_incl_compile": secs})
+        return m
+
+    def path_len(p):
+        return jnp.sum(jnp.linalg.norm(jnp.diff(p, axis=1), axis=-1), axis=1)
+
+    m = {"n_cases": int(len(ok)), "n_generated": int(cfg.n_obstacle), "kinds": list(cfg.obstacle_kinds), "post_radius_m": cfg.post_radius,
+         "box_height_m": cfg.box_height, "gap_m": cfg.obstacle_gap, "margin_task_m": cfg.obstacle_margin,
+         "margin_joint_m": cfg.joint_margin, "endpoint_clearance_m": _stats(np.minimum(clear["unconstrained"][:, 0],
+                                                                                        clear["unconstrained"][:, -1])),
+         "n_obstacle_points": _stats(mask.sum(1)),
+         "unconstrained": method_metrics("unconstrained", None, 0.0),
+         "joint_space_points": method_metrics("joint", rj, tj), "task_space_fk": method_metrics("task", rt, tt)}
+    m["task_space_fk"]["min_constraint_m"] = _stats(np.asarray(rt.min_constraint))
+    avoid = {"joint": gen.with_swing(skills, leg, base, rj.path, opts), "task": gen.with_swing(skills, leg, base, rt.path, opts)}
+    return Obstacles(base, ob, np.stack(cw), np.stack(bw), soles["unconstrained"], soles["joint"], soles["task"],
+                     clear, avoid), m
+
+
+def scene_validation(cfg, obst: Obstacles) -> dict:
+    """Every obstacle swing (unconstrained, joint-space points, task space) played in C MuJoCo with
+    the post and the box as colliding geoms: contacts with any robot geom, stability, foot error."""
+    from skillgeo.robots import nao
+    from skillgeo.robots.nao import generate as gen
+    from skillgeo.robots.nao import scene
+
+    sup = gen.default_support_xy(0)
+    R = cfg.rows_per_segment
+    out = {}
+    t = time.perf_counter()
+    for meth in METHODS:
+        b = obst.batch(meth)
+        q = np.asarray(b.qpos)
+        tg = np.asarray(nao.ctrl_from_qpos(jnp.asarray(q)))
+        rows = []
+        for k in range(obst.n):
+            model = scene.scene_model(obst.capsules_world[k], obst.boxes_world[k])
+            rows.append(scene.play_cpu(model, q[k, 0], tg[k], 0, np.asarray(obst.base.goal[k]) + sup,
+                                       rows_per_segment=R, n_substeps=cfg.n_substeps, settle_steps=cfg.settle_steps,
+                                       swing_rows=(R, (cfg.n_swing - 2) * R)))
+        out[meth] = {
+            "cases_with_contact": int(sum(r["contact_steps"] > 0 for r in rows)),
+            "contact_steps": [r["contact_steps"] for r in rows],
+            "contact_geoms": sorted({g for r in rows for g in r["contact_geoms"]}),
+            "min_distance_any_geom_m": _stats([r["min_distance"] for r in rows]),
+            "closest_geoms": sorted({r["closest_geom"] for r in rows if r["closest_geom"]}),
+            "stable": int(sum(r["stable"] for r in rows)),
+            "foot_error_m": _stats([r["foot_error"] for r in rows]),
+            "support_slip_m": _stats([r["max_support_slip"] for r in rows]),
+            "swing_foot_floor_impulse_Ns": _stats([r["swing_floor_force"] for r in rows]),
+        }
+    out["n_cases"] = obst.n
+    out["seconds"] = time.perf_counter() - t
+    return out
