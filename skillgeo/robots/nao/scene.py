@@ -1,13 +1,15 @@
 """The Nao with real obstacles: an MJCF scene and C MuJoCo playback that counts obstacle contacts.
 
 :func:`scene_model` compiles ``nao.xml`` with capsule obstacles ``[m, 7]`` (world frame: ends ``a``,
-``b`` and a radius, :mod:`skillgeo.robots.nao.leg_geometry`) as static world geoms that *collide*:
-the obstacles get ``contype 0, conaffinity 6`` and, in this scene only, the thigh and shin capsules
-(``contype 0`` in ``nao.xml``: they collide with nothing) get ``contype 4``, so the foot boxes
-(``contype 2``) and the leg capsules both make contacts with an obstacle, and nothing else changes
-(the floor, ``contype 1 / conaffinity 2``, still meets only the feet; the leg capsules meet no
-other geom).  Torso, head and arms keep ``contype 0``; :func:`play_cpu` measures them, and every
-other robot geom, by ``mj_geomDistance`` against each obstacle after every control row.
+``b`` and a radius, :mod:`skillgeo.robots.nao.leg_geometry`) and boxes ``[k, 6]`` as static world
+geoms that *collide* with every robot geom: the obstacles get ``contype 0, conaffinity 6`` and, in
+this scene only, every robot geom but the feet (thigh, shin, torso, head and arm capsules and
+spheres, ``contype 0`` in ``nao.xml``: they collide with nothing) gets ``contype 4``, so the foot
+boxes (``contype 2``) and all other robot geoms make contacts with an obstacle, and nothing else
+changes (the floor, ``contype 1 / conaffinity 2``, still meets only the feet; the other robot geoms
+meet no robot geom: their ``conaffinity`` stays 0).  :func:`play_cpu` also measures every robot geom
+by ``mj_geomDistance`` against each obstacle after every control row;
+:mod:`skillgeo.robots.nao.scene_mjx` plays the same scene in MJX.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def scene_model(capsules_world, boxes_world=None) -> mujoco.MjModel:
 def _scene_spec(capsules_world, boxes_world):
     spec = mujoco.MjSpec.from_file(str(MODEL_PATH))
     for g in spec.geoms:
-        if g.name in LEG_CAPSULES:
+        if g.name not in ("floor", "l_foot", "r_foot"):
             g.contype = 4
     for i, o in enumerate(np.asarray(capsules_world, float).reshape(-1, 7)):
         a, b, r = o[:3], o[3:6], o[6]
@@ -83,7 +85,8 @@ def play_cpu(model: mujoco.MjModel, qpos0, targets, swing_leg: int, goal_xy, *, 
     ``mj_geomDistance`` between an obstacle and any robot geom after any row; negative: overlap),
     ``closest_geom``, ``max_support_slip`` (m) and ``swing_floor_force`` (N s, the swing foot's normal
     floor impulse over the control rows ``swing_rows = (lo, hi)``, default none: how hard the
-    swing foot scuffs the floor)."""
+    swing foot scuffs the floor) and ``sole_rows [T + 1, 3]`` (the swing sole, world, after every
+    control row; NaN after a non-finite state)."""
     d = mujoco.MjData(model)
     d.qpos[:] = np.asarray(qpos0, float)
     d.qvel[:] = 0.0
@@ -101,6 +104,7 @@ def play_cpu(model: mujoco.MjModel, qpos0, targets, swing_leg: int, goal_xy, *, 
     contact_steps, geoms, dmin, closest, slip, impulse = 0, set(), np.inf, None, 0.0, 0.0
     fell, finite = False, True
     f6 = np.zeros(6)
+    sole_rows = np.full((T + 1, 3), np.nan)
     t0 = time.perf_counter()
     for i in range(T + 1):
         d.ctrl[:] = ctrl[min(i, T - 1)]
@@ -124,6 +128,7 @@ def play_cpu(model: mujoco.MjModel, qpos0, targets, swing_leg: int, goal_xy, *, 
         if d.qpos[2] < min_height or tilt_deg(d.qpos[3:7]) > max_tilt_deg:
             fell = True
         slip = max(slip, float(np.linalg.norm(d.site(su_site).xpos[:2] - sup0)))
+        sole_rows[i] = d.site(sw_site).xpos
         for o in obs:
             for g in robot:
                 dist = mujoco.mj_geomDistance(model, d, g, o, 1.0, None)
@@ -132,4 +137,4 @@ def play_cpu(model: mujoco.MjModel, qpos0, targets, swing_leg: int, goal_xy, *, 
     err = float(np.linalg.norm(d.site(sw_site).xpos[:2] - np.asarray(goal_xy))) if finite else np.nan
     return {"stable": bool(finite and not fell), "foot_error": err, "contact_steps": int(contact_steps),
             "contact_geoms": sorted(geoms), "min_distance": float(dmin), "closest_geom": closest,
-            "max_support_slip": slip, "swing_floor_force": float(impulse), "seconds": time.perf_counter() - t0}
+            "max_support_slip": slip, "swing_floor_force": float(impulse), "sole_rows": sole_rows, "seconds": time.perf_counter() - t0}
