@@ -25,9 +25,11 @@ nao_walk:
   obstacle_kinds: [post] # skillgeo.robots.nao.leg_obstacles: a post beside the start foot; box: a low box ahead of the support foot
   post_radius: 0.004
   box_height: 0.025
-  obstacle_gap: 0.004    # each this far from the swing's start and goal footprints
-  obstacle_margin: 0.003 # task space: every leg geom keeps this clearance
+  obstacle_gap: 0.006    # each this far from the swing's start and goal footprints
+  obstacle_margin: 0.005 # task space (and the joint-space method's lift): every leg geom keeps this clearance
   joint_margin: 0.008    # joint-space points: poses whose leg geoms come within this of an obstacle
+  task_iter: 400         # iterations of the task-space solves
+  feedforward: true      # obstacle swings played with static feed-forward targets (skillgeo.robots.nao.feedforward)
   rows_per_segment: 5
   n_substeps: 10
   settle_steps: 250

@@ -214,11 +214,15 @@ def test_nao_walk_tiny_steps_obstacles_mjx(nao_tiny_run):
     t = m["timing"]
     assert t["single_step_s"] > 0 and t["scipy_trf_s_per_traj"] > 0 and t["speedup_batched_vs_scipy"] > 0
     ob = m["obstacle"]
-    assert ob["n_cases"] <= 1 and ob["ball_radius_m"] == 0.015
+    assert ob["n_cases"] <= 1 and ob["kinds"] == ["post"]
     n = ob["n_cases"]
-    assert m["mjx"]["n_rollouts"] == 2 + 3 * n and m["mjx"]["n_random_steps"] == 2
+    assert m["mjx"]["n_rollouts"] == 2 and m["mjx"]["n_random_steps"] == 2
     assert 0 <= m["mjx"]["stable_fraction"] <= 1 and m["mjx"]["non_finite"] == 0
-    assert set(m["mjx_obstacle"]) == {"unconstrained", "joint", "task", "n_unconstrained_hits"}
+    mo = m["mjx_obstacle"]
+    assert mo["n_cases"] == n
+    if n:  # the obstacle swings in MJX with colliding obstacles (skillgeo.robots.nao.scene_mjx)
+        assert {"unconstrained", "joint", "task", "feedforward", "compile_s", "run_s"} <= set(mo)
+        assert all(0 <= mo[k]["cases_with_contact"] <= n and 0 <= mo[k]["stable"] <= n for k in ("unconstrained", "joint", "task"))
     assert m["cpu_agreement"]["n"] == 2 and m["cpu_agreement"]["agreement_rate"] == 1.0
     assert m["figures"] == ["fig4_neighbourhood_graphs.png", "fig5_generated_swings.png", "fig6_obstacle.png",
                             "outcomes_by_length_width.png"]

@@ -118,3 +118,64 @@ def test_scene_contacts_unconstrained_not_task_space(swing_model, outward_swing)
         out[name] = scene.play_cpu(model, qpos[0], nao.ctrl_from_qpos(qpos), 0, goal)
     assert out["unconstrained"]["contact_steps"] > 0
     assert out["task"]["contact_steps"] == 0 and out["task"]["min_distance"] > 0 and out["task"]["stable"]
+
+
+@pytest.fixture(scope="module")
+def data_step():
+    """A data-IK left step (swing then weight shift, N_SWING poses each) that moves the foot out: qpos
+    [2 N_SWING, 33], its world goal [2]."""
+    sup = np.array([[0.0, -0.05]])
+    goal = np.array([[0.055, 0.054]])
+    tgt = st.step_targets(np.zeros(1, int), np.array([[-0.055, 0.041]]), goal, np.full(1, 0.016), sup, N_SWING)
+    return np.asarray(st.solve_jax(tgt, dtype=jnp.float64).qpos)[0], goal[0]
+
+
+def test_feedforward_swing_tracks_the_plan(data_step):
+    """Static feed-forward targets (gravity + the support wrench over kp): the swing sole follows the
+    plan within 2 mm in C MuJoCo; the plain targets let it sag about a centimetre."""
+    from skillgeo.robots import nao
+    from skillgeo.robots.nao import feedforward as ff
+    from skillgeo.robots.nao import scene
+
+    q, goal = data_step
+    m = scene.scene_model(np.zeros((0, 7)))
+    d = mujoco.MjData(m)
+    plan = []
+    for qq in q[:N_SWING]:
+        d.qpos[:] = qq
+        mujoco.mj_kinematics(m, d)
+        plan.append(d.site("l_sole").xpos.copy())
+    sups = ["r"] * N_SWING + ["lr"] * N_SWING
+    dev = {}
+    for name, tg in (("plain", nao.ctrl_from_qpos(q)), ("ff", ff.feedforward_targets(m, q, sups))):
+        r = scene.play_cpu(m, q[0], tg, 0, goal, rows_per_segment=5)
+        assert r["stable"]
+        dev[name] = (np.abs(r["sole_rows"][np.arange(N_SWING) * 5] - np.array(plan)).max(), r["foot_error"])
+    assert dev["ff"][0] < 0.002 and dev["ff"][1] < 0.003, dev
+    assert dev["plain"][0] > 0.006, dev
+
+
+@pytest.mark.slow  # the MJX compile: about 2 minutes on 2 cores
+def test_mjx_scene_contacts_agree_with_cpu(data_step):
+    """The obstacle scene in MJX (obstacles moved per case) and in C MuJoCo: the same contacts,
+    stability and foot error for a swing that runs into the post and one whose post is moved away."""
+    from skillgeo.robots.nao import feedforward as ff
+    from skillgeo.robots.nao import scene, scene_mjx
+    from skillgeo.robots.nao.rollout import RolloutOptions
+
+    q, goal = data_step
+    sup = np.array([0.0, -0.05])
+    ob = lo.place_obstacles(sk.leg_vector(q[None, :N_SWING]), 0)
+    cw, _ = scene.to_world(ob.capsules[0], ob.boxes[0], sup)
+    far = cw + np.r_[0.0, 0.3, 0.0, 0.0, 0.3, 0.0, 0.0]
+    m = scene.scene_model(cw)
+    tg = ff.feedforward_targets(m, q, ["r"] * N_SWING + ["lr"] * N_SWING)
+    pos = np.stack([0.5 * (c[:, :3] + c[:, 3:6]) for c in (cw, far)])
+    o = scene_mjx.rollout_obstacles(m, np.stack([q[0]] * 2), np.stack([tg] * 2), np.zeros(2, int), np.stack([goal] * 2),
+                                    pos, RolloutOptions(rows_per_segment=5))
+    for k, c in enumerate((cw, far)):
+        r = scene.play_cpu(scene.scene_model(c), q[0], tg, 0, goal, rows_per_segment=5)
+        assert bool(o["stable"][k]) == r["stable"]
+        assert (o["contact_steps"][k] > 0) == (r["contact_steps"] > 0), (k, o["contact_steps"][k], r["contact_steps"])
+        assert abs(o["foot_error"][k] - r["foot_error"]) < 1e-3
+    assert o["contact_steps"][0] > 0 and o["contact_steps"][1] == 0

@@ -27,7 +27,10 @@ class NaoWalkConfig:
     out, each with the ``obstacle_kinds`` of: a post of ``post_radius`` ("post") and a low box of
     ``box_height`` ("box"; it sits in a 6 mm notch, below the swing foot's MuJoCo tracking error), each ``obstacle_gap``
     from the start and goal footprints; the task-space method keeps every leg geom ``obstacle_margin``
-    away, the joint-space method's obstacle points are the poses within ``joint_margin``.
+    away, the joint-space method's obstacle points are the poses within ``joint_margin`` (Algorithm 1,
+    then the floor lift that keeps ``obstacle_margin``; both task-space solves run at most
+    ``task_iter`` iterations).  ``feedforward``: the obstacle swings are played (MJX and C MuJoCo, with
+    the obstacles colliding) with static feed-forward targets (:mod:`skillgeo.robots.nao.feedforward`).
     ``ball_radius`` / ``ball_margin``: the former ball scene's (``skillgeo.robots.nao.obstacles``), not
     used by the experiment any more.
     """
@@ -55,9 +58,11 @@ class NaoWalkConfig:
     obstacle_kinds: tuple[str, ...] = field(default=("post",), metadata={"choices": ("post", "box")})
     post_radius: float = field(default=0.004, metadata={"range": (1e-4, 0.1)})
     box_height: float = field(default=0.025, metadata={"range": (1e-3, 0.2)})
-    obstacle_gap: float = field(default=0.004, metadata={"range": (0.0, 0.05)})
-    obstacle_margin: float = field(default=0.003, metadata={"range": (0.0, 0.05)})
+    obstacle_gap: float = field(default=0.006, metadata={"range": (0.0, 0.05)})
+    obstacle_margin: float = field(default=0.005, metadata={"range": (0.0, 0.05)})
     joint_margin: float = field(default=0.008, metadata={"range": (0.0, 0.1)})
+    task_iter: int = field(default=400, metadata={"range": (1, 10**6)})
+    feedforward: bool = True
     rows_per_segment: int = field(default=5, metadata={"range": (1, 100)})
     n_substeps: int = field(default=10, metadata={"range": (1, 1000)})
     settle_steps: int = field(default=250, metadata={"range": (0, 10**6)})

@@ -1,8 +1,20 @@
 """The obstacle part of the Nao walking experiment: a post and a low box that the swing leg must
 really avoid (:mod:`skillgeo.robots.nao.leg_obstacles` says why these, and how), both avoidance
-methods, and their validation in C MuJoCo with the obstacles as colliding geoms
-(:mod:`skillgeo.robots.nao.scene`).  Called by the ``obstacles`` and ``cpu`` stages of
+methods, and their validation with the obstacles as colliding geoms, in MJX
+(:mod:`skillgeo.robots.nao.scene_mjx`, the ``mjx`` stage) and in C MuJoCo
+(:mod:`skillgeo.robots.nao.scene`, the ``cpu`` stage).  Called by those stages and ``obstacles`` of
 :mod:`skillgeo.experiments.nao_walk.stages`.
+
+The joint-space method is Algorithm 1 with the paper's start (the manifold geodesic), which runs
+along the floor and loses the step generator's floor lift (measured: apex 0 mm, the swing foot
+drags, floor impulse 20-30 N s, every case falls), followed by the step generator's lift done as a
+constrained refinement that keeps the leg-obstacle distances
+(:func:`skillgeo.robots.nao.leg_obstacles.avoid_task_space` started from Algorithm 1's path); the
+metrics keep Algorithm 1's own path (``joint_space_points.algorithm1``) and how far the lift moved it.
+
+The swings are played with static feed-forward targets (:mod:`skillgeo.robots.nao.feedforward`,
+``cfg.feedforward``): without them the position servos let the swing foot sag 11-12 mm toward the
+support side and 10 mm low mid-swing, more than the obstacle gap.
 """
 
 from __future__ import annotations
@@ -16,7 +28,7 @@ import numpy as np
 
 from skillgeo.experiments.nao_walk.summary import stats as _stats
 
-__all__ = ["Obstacles", "obstacles", "scene_validation", "METHODS"]
+__all__ = ["Obstacles", "obstacles", "play_inputs", "mjx_obstacles", "scene_validation", "METHODS"]
 
 #: the swings played per obstacle case, in rollout order
 METHODS = ("unconstrained", "joint", "task")
@@ -75,9 +87,19 @@ def obstacles(cfg, skills, opts, seed: int):
     jax.block_until_ready(rj.path)
     tj = time.perf_counter() - t
     t = time.perf_counter()
-    rt = lo.avoid_task_space(skills.swing(leg), leg, swing, ob, margin=cfg.obstacle_margin)
+    rt = lo.avoid_task_space(skills.swing(leg), leg, swing, ob, margin=cfg.obstacle_margin, max_iter=cfg.task_iter)
     jax.block_until_ready(rt.path)
     tt = time.perf_counter() - t
+    t = time.perf_counter()
+    rl = lo.avoid_task_space(skills.swing(leg), leg, rj.path, ob, margin=cfg.obstacle_margin, max_iter=cfg.task_iter)
+    jax.block_until_ready(rl.path)
+    tl = time.perf_counter() - t
+    alg1 = {"leg_clearance_m": _stats(lo.leg_clearance(rj.path, leg, ob).min(1)),
+            "apex_m": _stats(np.asarray(gen.sole_paths(rj.path, leg))[:, :, 2].max(1)),
+            "status_counts": _counts(rj.status), "seconds_incl_compile": tj}
+    lift = {"status_counts": _counts(rl.status), "max_joint_move_rad": _stats(np.abs(np.asarray(rl.path - rj.path)).max((1, 2))),
+            "seconds": tl}
+    rj = rl
     clear = {"unconstrained": lo.leg_clearance(swing, leg, ob), "joint": lo.leg_clearance(rj.path, leg, ob),
              "task": lo.leg_clearance(rt.path, leg, ob)}
     soles = {k: np.asarray(gen.sole_paths(p, leg)) for k, p in (("unconstrained", swing), ("joint", rj.path),
@@ -89,8 +111,7 @@ def obstacles(cfg, skills, opts, seed: int):
         m = {"leg_clearance_m": _stats(clear[k].min(1)), "apex_m": _stats(soles[k][:, :, 2].max(1)),
              "hit_cases_leg_proxies": int((clear[k].min(1) < 0).sum())}
         if res is not None:
-            st = np.asarray(res.status)
-            m.update({"status_counts": {str(int(v)): int((st == v).sum()) for v in np.unique(st)},
+            m.update({"status_counts": _counts(res.status),
                       "length_ratio": _stats(np.asarray(res.length) / np.asarray(path_len(swing))),
                       "seconds_incl_compile": secs})
         return m
@@ -106,30 +127,82 @@ def obstacles(cfg, skills, opts, seed: int):
          "unconstrained": method_metrics("unconstrained", None, 0.0),
          "joint_space_points": method_metrics("joint", rj, tj), "task_space_fk": method_metrics("task", rt, tt)}
     m["task_space_fk"]["min_constraint_m"] = _stats(np.asarray(rt.min_constraint))
+    m["joint_space_points"].update({"algorithm1": alg1, "lift": lift})
     avoid = {"joint": gen.with_swing(skills, leg, base, rj.path, opts), "task": gen.with_swing(skills, leg, base, rt.path, opts)}
     return Obstacles(base, ob, np.stack(cw), np.stack(bw), soles["unconstrained"], soles["joint"], soles["task"],
                      clear, avoid), m
 
 
+def _counts(status) -> dict:
+    st = np.asarray(status)
+    return {str(int(v)): int((st == v).sum()) for v in np.unique(st)}
+
+
+def play_inputs(cfg, obst: Obstacles, method: str):
+    """``(qpos0 [K, nq], targets [K, P, nu], goals_world [K, 2])`` of one method's swings: the targets
+    with the static feed-forward (``cfg.feedforward``) or the planned angles."""
+    from skillgeo.robots import nao
+    from skillgeo.robots.nao import feedforward as ff
+    from skillgeo.robots.nao import generate as gen
+
+    q = np.asarray(obst.batch(method).qpos)
+    if cfg.feedforward:
+        model = nao.load_model()
+        sups = ["r"] * cfg.n_swing + ["lr"] * (q.shape[1] - cfg.n_swing)
+        tg = np.stack([ff.feedforward_targets(model, qk, sups) for qk in q])
+    else:
+        tg = np.asarray(nao.ctrl_from_qpos(jnp.asarray(q)))
+    return q[:, 0], tg, np.asarray(obst.base.goal) + gen.default_support_xy(0)
+
+
+def _scene_metrics(rows_contact, stable, err) -> dict:
+    return {"cases_with_contact": int((np.asarray(rows_contact) > 0).sum()), "contact_steps": [int(v) for v in rows_contact],
+            "stable": int(np.sum(stable)), "foot_error_m": _stats(err)}
+
+
+def mjx_obstacles(cfg, obst: Obstacles) -> dict:
+    """Every obstacle swing (unconstrained, joint-space points, task space) in MJX with the obstacles as
+    colliding geoms (:mod:`skillgeo.robots.nao.scene_mjx`; one batch, one compile): contacts between
+    an obstacle and any robot geom, stability, foot error."""
+    from skillgeo.robots.nao import scene
+    from skillgeo.robots.nao import scene_mjx
+    from skillgeo.robots.nao.rollout import RolloutOptions
+
+    K = obst.n
+    if K == 0:
+        return {"n_cases": 0}
+    ins = [play_inputs(cfg, obst, k) for k in METHODS]
+    model = scene.scene_model(obst.capsules_world[0], obst.boxes_world[0])
+    cen = np.concatenate([0.5 * (obst.capsules_world[:, :, :3] + obst.capsules_world[:, :, 3:6]),
+                          obst.boxes_world[:, :, :3]], 1)  # [K, m + k, 3]
+    ropts = RolloutOptions(rows_per_segment=cfg.rows_per_segment, n_substeps=cfg.n_substeps, settle_steps=cfg.settle_steps)
+    tm: dict = {}
+    o = scene_mjx.rollout_obstacles(model, np.concatenate([i[0] for i in ins]), np.concatenate([i[1] for i in ins]),
+                                    np.zeros(3 * K, int), np.concatenate([i[2] for i in ins]), np.tile(cen, (3, 1, 1)),
+                                    ropts, dtype=jnp.float32 if cfg.mjx_float32 else None, timing=tm)
+    out = {}
+    for j, k in enumerate(METHODS):
+        sl = slice(j * K, (j + 1) * K)
+        out[k] = {**_scene_metrics(o["contact_steps"][sl], o["stable"][sl], o["foot_error"][sl]),
+                  "min_contact_dist_m": _stats(o["min_contact_dist"][sl]), "support_slip_m": _stats(o["support_slip"][sl])}
+    out.update({"n_cases": K, "feedforward": bool(cfg.feedforward), "compile_s": tm["compile_s"], "run_s": tm["run_s"]})
+    return out
+
+
 def scene_validation(cfg, obst: Obstacles) -> dict:
     """Every obstacle swing (unconstrained, joint-space points, task space) played in C MuJoCo with
     the post and the box as colliding geoms: contacts with any robot geom, stability, foot error."""
-    from skillgeo.robots import nao
-    from skillgeo.robots.nao import generate as gen
     from skillgeo.robots.nao import scene
 
-    sup = gen.default_support_xy(0)
     R = cfg.rows_per_segment
     out = {}
     t = time.perf_counter()
     for meth in METHODS:
-        b = obst.batch(meth)
-        q = np.asarray(b.qpos)
-        tg = np.asarray(nao.ctrl_from_qpos(jnp.asarray(q)))
+        q0, tg, gw = play_inputs(cfg, obst, meth)
         rows = []
         for k in range(obst.n):
             model = scene.scene_model(obst.capsules_world[k], obst.boxes_world[k])
-            rows.append(scene.play_cpu(model, q[k, 0], tg[k], 0, np.asarray(obst.base.goal[k]) + sup,
+            rows.append(scene.play_cpu(model, q0[k], tg[k], 0, gw[k],
                                        rows_per_segment=R, n_substeps=cfg.n_substeps, settle_steps=cfg.settle_steps,
                                        swing_rows=(R, (cfg.n_swing - 2) * R)))
         out[meth] = {
@@ -144,5 +217,6 @@ def scene_validation(cfg, obst: Obstacles) -> dict:
             "swing_foot_floor_impulse_Ns": _stats([r["swing_floor_force"] for r in rows]),
         }
     out["n_cases"] = obst.n
+    out["feedforward"] = bool(cfg.feedforward)
     out["seconds"] = time.perf_counter() - t
     return out

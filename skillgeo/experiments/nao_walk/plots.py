@@ -74,7 +74,7 @@ def _fig6(out: Path, obst) -> str:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     k = 0
-    lab = {"unconstrained": ("unconstrained", "r--"), "joint": ("joint-space points (paper)", "g-"),
+    lab = {"unconstrained": ("unconstrained", "r--"), "joint": ("joint-space points (Alg. 1) + lift", "g-"),
            "task": ("task space via FK", "b-")}
     for name, sp in (("unconstrained", obst.sole), ("joint", obst.sole_joint), ("task", obst.sole_task)):
         axes[0].plot(sp[k, :, 0], sp[k, :, 1], lab[name][1], lw=1.0, label=f"{lab[name][0]}: "
@@ -111,7 +111,7 @@ def render(out: Path, cfg, obst) -> dict:
     sup0 = gen.default_support_xy(0)
     off = np.array([sup0[0], sup0[1], 0.0])
     rows = {"unconstrained": np.asarray(obst.base.qpos)[k, :n],
-            "joint-space points (paper)": np.asarray(obst.steps["joint"].qpos)[k, :n],
+            "joint-space points (Alg. 1) + lift": np.asarray(obst.steps["joint"].qpos)[k, :n],
             "task space via FK": np.asarray(obst.steps["task"].qpos)[k, :n]}
     soles = np.stack([sp[k] + off for sp in (obst.sole, obst.sole_joint, obst.sole_task)])
     idx = np.unique(np.linspace(0, n - 1, max(1, int(cfg.render_frames))).round().astype(int))

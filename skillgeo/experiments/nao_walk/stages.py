@@ -163,8 +163,8 @@ def obstacles(cfg, skills, steps: RandomSteps, seed: int):
 
 @dataclasses.dataclass(frozen=True)
 class Rollouts:
-    """The MJX rollouts: ``outcomes`` (`rollout.outcome_dict`, rows: the ``n_random`` random steps,
-    then per obstacle case the unconstrained, joint-space and task-space swings); their inputs
+    """The MJX rollouts of the random steps: ``outcomes`` (`rollout.outcome_dict`, rows: the ``n_random``
+    random steps); their inputs
     ``qpos0 [R, 33]``, ``targets [R, T, 26]``, ``legs [R]``, ``goals_world [R, 2]``; the C MuJoCo
     model ``mjm``, the ``opts`` and the batch run time ``run_s``."""
 
@@ -188,12 +188,13 @@ def _play(b, legv, goal_s):
 
 
 def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, dict, dict]:
-    """Every random step and obstacle swing in MJX, one batch.  Returns ``(Rollouts, metrics of the
+    """Every random step in MJX, one batch, and the obstacle swings in the scene with colliding
+    obstacles, another (:func:`.obstacle_scene.mjx_obstacles`).  Returns ``(Rollouts, metrics of the
     random steps, metrics of the obstacle swings)``."""
     mx, mjm = ro.make_mjx_model(dtype=jnp.float32 if cfg.mjx_float32 else None)
     ropts = ro.RolloutOptions(rows_per_segment=cfg.rows_per_segment, n_substeps=cfg.n_substeps,
                               settle_steps=cfg.settle_steps, foot_radius=0.0)
-    half, no = steps.half, obst.n
+    half = steps.half
     qs, tgs, gws, legs_all = [], [], [], []
     for leg in (0, 1):
         q, tg, gw = _play(steps.batches[leg], np.full(half[leg], leg), steps.goals[leg][1])
@@ -202,18 +203,11 @@ def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, 
         gws.append(gw)
         legs_all.append(np.full(half[leg], leg))
     n_std = cfg.n_steps
-    for k in obstacle_scene.METHODS:
-        b = obst.batch(k)
-        q, tg, gw = _play(b, np.zeros(no, int), np.asarray(obst.base.goal))
-        qs.append(q)
-        tgs.append(tg)
-        gws.append(gw)
-        legs_all.append(np.zeros(no, int))
     Q0 = np.concatenate([q[:, 0] for q in qs])
     TG = np.concatenate(tgs)
     GW = np.concatenate(gws)
     LG = np.concatenate(legs_all)
-    BALL = np.zeros((len(Q0), 4))  # the obstacles collide in C MuJoCo (`cpu_agreement`), not here
+    BALL = np.zeros((len(Q0), 4))
     tm: dict = {}
     o = ro.rollout_batch(mx, mjm, Q0, TG, LG, GW, BALL, ropts, timing=tm)
     t_first, t_run = tm["compile_s"], tm["run_s"]
@@ -232,11 +226,7 @@ def mjx_validation(cfg, steps: RandomSteps, obst: Obstacles) -> tuple[Rollouts, 
         "compile_s": t_first, "run_s": t_run, "env_steps_per_s": env_steps / t_run,
         "rollouts_per_s": len(Q0) / t_run, "simulated_seconds_per_rollout": n_rows * ropts.n_substeps * float(mjm.opt.timestep),
     }
-    ob = {}
-    for j, k in enumerate(obstacle_scene.METHODS):
-        sl = slice(n_std + j * no, n_std + (j + 1) * no)
-        ob[k] = {"stable": int(od["stable"][sl].sum()), "foot_error_m": stats(od["foot_error"][sl]),
-                 "note": "played without the obstacles; contacts: cpu.obstacle_scene"}
+    ob = obstacle_scene.mjx_obstacles(cfg, obst)  # its own batch: the scene with colliding obstacles
     return Rollouts(od, n_std, Q0, TG, LG, GW, mjm, ropts, t_run), m, ob
 
 

@@ -67,7 +67,9 @@ def leg_geometry() -> LegGeometry:
     cb, ca, cbb, cr, bb, bp, br, bh = [], [], [], [], [], [], [], []
     for name in LEG_GEOMS:
         g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
-        rot = np.asarray(quat_to_mat(jnp.asarray(m.geom_quat[g])))
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])  # numpy (not JAX): the first call may come while tracing
+        rot = rot.reshape(3, 3)
         if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
             half = rot @ np.array([0.0, 0.0, m.geom_size[g, 1]])
             cb.append(int(m.geom_bodyid[g]))

@@ -18,11 +18,12 @@ data's range) leaves two notches outside both footprints,
 
 :func:`obstacle_steps` draws such steps, :func:`place_obstacles` puts the obstacles at measured
 gaps from the start and goal footprints (from the FK of the generated start and goal poses); the
-default is the post alone.  The box's notch is about 6 mm wide, less than the swing foot's
-tracking error in MuJoCo (measured on free swings: the foot sags 12-14 mm toward the support side
-and rides about 10 mm lower than planned mid-swing; the error vanishes once both feet are down), so
-in MuJoCo an unconstrained swing misses the box (1.6 mm) and a plan that clears it by 3 mm can
-still touch it: it is kept as an option (``which``), not as a validated scene.
+default is the post alone.  The box's notch is about 6 mm wide: with the plain position targets the
+swing foot's tracking error in MuJoCo is larger (measured on free swings: the foot sags 11-12 mm
+toward the support side and rides about 10 mm lower than planned mid-swing), so an unconstrained
+swing misses the box; with the static feed-forward of :mod:`skillgeo.robots.nao.feedforward` the
+foot follows the plan within about 1 mm, but the box scene has not been validated: it is kept as
+an option (``which``).
 
 Both avoidance methods, on the swing manifold, with the leg geometry of
 :mod:`skillgeo.robots.nao.leg_geometry` (exact distances, frame S):
@@ -89,14 +90,14 @@ def _footprint(q, leg):
 
 def place_obstacles(swing, leg: int = 0, *, post_radius: float = 0.004, post_height: float = 0.2,
                     post_gap: float = 0.004, post_behind: float = 0.01, box_height: float = 0.025,
-                    box_gap: float = 0.004, box_length: float = 0.08, support_gap: float = 0.006,
+                    box_gap: float = 0.004, box_length: float = 0.08, box_width: float = 0.04, support_gap: float = 0.006,
                     which=("post",)) -> ObstacleSet:
     """A post and a low box per step (module docstring), placed from the start and goal footprints.
 
     Post: centre ``post_gap + post_radius`` outside the start footprint's outer edge, ``post_behind +
     post_radius`` behind the goal heel.  Box: from ``support_gap`` ahead of the support toe, ``box_length``
-    long, from the support foot's centre line out to ``box_gap`` inside the goal footprint's inner edge,
-    ``box_height`` tall.  ``which`` selects the obstacles; ``swing [B, P, 11]``: the swings (first and
+    long, ``box_width`` wide up to ``box_gap`` inside the goal footprint's inner edge, ``box_height``
+    tall (the sizes are the same in every case: MJX moves one scene's obstacles per case).  ``which`` selects the obstacles; ``swing [B, P, 11]``: the swings (first and
     last pose: the start and goal stances)."""
     legs = np.asarray(swing)
     caps, boxes = [], []
@@ -113,7 +114,7 @@ def place_obstacles(swing, leg: int = 0, *, post_radius: float = 0.004, post_hei
             c.append(lg.post(x, y, post_radius, post_height))
         if "box" in which:
             x0 = sup_toe + support_gap
-            bx.append(lg.floor_box(x0, x0 + box_length, 0.0, g[2] - box_gap, box_height))
+            bx.append(lg.floor_box(x0, x0 + box_length, g[2] - box_gap - box_width, g[2] - box_gap, box_height))
         caps.append(np.array(c).reshape(-1, 7))
         boxes.append(np.array(bx).reshape(-1, 6))
     return ObstacleSet(np.stack(caps), np.stack(boxes))
@@ -172,9 +173,11 @@ def _task_jit(model, paths, data, solver):
 
 def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: float = 0.003,
                      lift: float = 0.012, slope: float = 0.4, slack: float = 0.001, skin: float = 0.003,
-                     max_iter: int = 400):
+                     max_iter: int = 400, gamma_smooth: float = 0.4):
     """Swings ``[B, n, 11]`` (on the swing manifold ``model``, endpoints kept) moved around the obstacles
-    through the FK (module docstring): a batched :class:`~skillgeo.geodesics.task_space.TaskPathResult`."""
+    through the FK (module docstring): a batched :class:`~skillgeo.geodesics.task_space.TaskPathResult`.
+    ``gamma_smooth`` 0.4 (the solver's default 0.2): measured on 16 post cases (gap 6 mm, margin
+    5 mm), 0.2 leaves 1-2 erratic paths that jump between via points and end OFF_MANIFOLD, 0.4 none."""
     dt = model.theta.dtype
     swing = jnp.asarray(swing, dt)
     B = swing.shape[0]
@@ -184,7 +187,7 @@ def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: 
                              ends[:, 0], ends[:, 1], full(lift), full(slope),
                              full(slack))
     solver = TaskSpaceConstrained(leg_constraint_left if leg == 0 else leg_constraint_right, skin=skin,
-                                  max_iter=int(max_iter))
+                                  gamma_smooth=gamma_smooth, max_iter=int(max_iter))
     solver = solver.anchored(model)
     return _task_jit(model, swing, data, solver)
 
@@ -210,7 +213,11 @@ def avoid_joint_space(skills: sk.SkillSet, leg: int, swing, obstacles: ObstacleS
     which runs along (here up to 2 cm below) the floor, and the no-go points do not hold it up.
     The lifted paths are returned in ``res.path``; ``res``'s certificates are Algorithm 1's.  Measured
     (4 post cases): the lift restores the 1.6 cm apex but also the generated swing's outward bulge,
-    so the post is hit again (leg clearance -9 to -12 mm); off by default."""
+    so the post is hit again (leg clearance -9 to -12 mm); off by default (the experiment lifts with
+    the obstacle distances as constraints instead, :mod:`skillgeo.experiments.nao_walk.obstacle_scene`).
+    Measured: started from the generated swing instead of the geodesic, Algorithm 1 neither clears
+    the post nor keeps the lift (the dense obstacle points lie on the start path itself, where the
+    force has no direction)."""
     import skillgeo as sg
 
     model = skills.swing(leg)
@@ -241,3 +248,4 @@ def avoid_joint_space(skills: sk.SkillSet, leg: int, swing, obstacles: ObstacleS
 @partial(jit, static_argnames=("leg", "max_iter"))
 def _lift_jit(model, paths, min_apex, leg, max_iter):
     return jax.vmap(lambda p: lift_swing(model, p, leg, min_apex, max_iter))(paths)
+
