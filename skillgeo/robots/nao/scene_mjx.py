@@ -109,8 +109,7 @@ def _pair_mask(mx, obs_ids, floor: int) -> tuple:
     """Which of MJX's contact slots join an obstacle and a robot geom (static: MJX's pair layout)."""
     from mujoco import mjx
 
-    d = mjx.forward(mx, mjx.make_data(mx))
-    g = np.asarray(d._impl.contact.geom)
+    g = np.asarray(jax.jit(lambda m: mjx.forward(m, mjx.make_data(m))._impl.contact.geom)(mx))  # eager: minutes
     o = np.isin(g, obs_ids)
     robot = (g >= 0) & ~np.isin(g, obs_ids) & (g != floor)
     return tuple(bool(v) for v in ((o[:, 0] & robot[:, 1]) | (o[:, 1] & robot[:, 0])))
