@@ -44,11 +44,23 @@ def summary(m: dict, device_kind: str | None = None) -> dict:
         "scipy_trf_s_per_trajectory": t["scipy_trf_s_per_traj"],
         "generation_speedup_batched_vs_scipy_trf": t["speedup_batched_vs_scipy"],
         "generation_speedup_single_vs_scipy_trf": t["speedup_single_vs_scipy"],
-        "obstacle_contacts_among_unconstrained_hits": {
-            k: m["mjx_obstacle"][k]["contacts_among_unconstrained_hits"] for k in ("joint", "task")},
-        "n_unconstrained_hits": m["mjx_obstacle"]["n_unconstrained_hits"],
+        **_obstacles(m["mjx_obstacle"]),
         "total_seconds": m["total_seconds"],
     }
+
+
+def _obstacles(ob: dict) -> dict:
+    """The obstacle part: the former ball scene's keys, or the post scene's (obstacles colliding in
+    MJX, `skillgeo.experiments.nao_walk.obstacle_scene.mjx_obstacles`) per method."""
+    if "n_unconstrained_hits" in ob:
+        return {"obstacle_contacts_among_unconstrained_hits": {
+            k: ob[k]["contacts_among_unconstrained_hits"] for k in ("joint", "task")},
+            "n_unconstrained_hits": ob["n_unconstrained_hits"]}
+    if not ob.get("n_cases"):
+        return {"obstacle_cases": 0}
+    return {"obstacle_cases": ob["n_cases"], "obstacle_mjx": {
+        k: {"cases_with_contact": ob[k]["cases_with_contact"], "stable": ob[k]["stable"],
+            "median_foot_error_m": ob[k]["foot_error_m"].get("median")} for k in ("unconstrained", "joint", "task")}}
 
 
 def main(argv=None) -> dict:

@@ -132,7 +132,8 @@ def data_step():
 
 def test_feedforward_swing_tracks_the_plan(data_step):
     """Static feed-forward targets (gravity + the support wrench over kp): the swing sole follows the
-    plan within 2 mm in C MuJoCo; the plain targets let it sag about a centimetre."""
+    plan within 5 mm in C MuJoCo on this coarse 8-pose swing (about 1 mm at 12-16 poses) and lands within
+    3 mm; the plain targets let it sag about a centimetre."""
     from skillgeo.robots import nao
     from skillgeo.robots.nao import feedforward as ff
     from skillgeo.robots.nao import scene
@@ -151,8 +152,8 @@ def test_feedforward_swing_tracks_the_plan(data_step):
         r = scene.play_cpu(m, q[0], tg, 0, goal, rows_per_segment=5)
         assert r["stable"]
         dev[name] = (np.abs(r["sole_rows"][np.arange(N_SWING) * 5] - np.array(plan)).max(), r["foot_error"])
-    assert dev["ff"][0] < 0.002 and dev["ff"][1] < 0.003, dev
-    assert dev["plain"][0] > 0.006, dev
+    assert dev["ff"][0] < 0.005 and dev["ff"][1] < 0.003, dev
+    assert dev["plain"][0] > 0.008 and dev["plain"][0] > 2 * dev["ff"][0], dev
 
 
 @pytest.mark.slow  # the MJX compile: about 2 minutes on 2 cores

@@ -10,7 +10,9 @@ Modules: ``constants`` (names, qpos/ctrl layout, figures; no MuJoCo), ``model`` 
 loader, limits, default pose), ``kinematics`` (full FK, leg chain, support-frame quantities),
 ``steps`` (training-data IK), ``data`` (datasets), ``skills`` (skill manifolds), ``generate`` (step
 generation), ``rollout`` (batched MJX plays), ``plots``, ``export`` (datasets as
-`skillgeo learn` demonstrations on ``nao.xml``).  Importing this package compiles nothing.
+`skillgeo learn` demonstrations on ``nao.xml``), ``leg_geometry`` / ``leg_obstacles`` (the legs'
+collision geometry and obstacles it must avoid), ``scene`` / ``scene_mjx`` (those obstacles as
+colliding geoms, in C MuJoCo and MJX), ``feedforward`` (static feed-forward servo targets).  Importing this package compiles nothing.
 """
 
 from __future__ import annotations
