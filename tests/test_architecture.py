@@ -433,6 +433,40 @@ def test_the_private_name_check_can_fail():
 
 
 # ---------------------------------------------------------------------------------------------
+# full-precision programs: skillgeo's jitted functions are traced by `skillgeo._jit.jit`
+
+# plain jax.jit is allowed only where float32 products at XLA's default precision are intended: MJX
+# physics (as MuJoCo's own MJX code runs it) and the Cholesky lowering probe
+PLAIN_JIT_ALLOWED = {"skillgeo/_jit.py", "skillgeo/sim/jax_compat.py", "skillgeo/robots/nao/rollout.py", "skillgeo/robots/nao/scene_mjx.py"}
+
+
+def plain_jit_uses(src: str) -> list[int]:
+    """Lines of `jax.jit` used as a decorator, a partial's function or a call."""
+    out = []
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.Attribute) and node.attr == "jit" and isinstance(node.value, ast.Name) \
+                and node.value.id == "jax":
+            out.append(node.lineno)
+    return out
+
+
+def test_programs_are_traced_at_full_precision():
+    """On a GPU, jax.jit runs float32 products in TF32: a batch of 64 cup plans on an H100 ended 61
+    times at max_iter that way (skill/plan.py used jax.jit), so every skillgeo program is traced by
+    `skillgeo._jit.jit` (full precision) unless it is listed in PLAIN_JIT_ALLOWED."""
+    bad = {m.rel: plain_jit_uses(m.path.read_text()) for m in modules().values()
+           if m.name.startswith("skillgeo") and m.rel not in PLAIN_JIT_ALLOWED}
+    bad = {k: v for k, v in bad.items() if v}
+    assert not bad, f"use skillgeo._jit.jit instead of jax.jit (TF32 on GPUs): {bad}"
+
+
+def test_the_plain_jit_check_can_fail():
+    assert plain_jit_uses("import jax\n@jax.jit\ndef f(x):\n    return x\n") == [2]
+    assert plain_jit_uses("from functools import partial\nimport jax\ng = partial(jax.jit, static_argnames=('n',))\n") == [3]
+    assert plain_jit_uses("from skillgeo._jit import jit\n@jit\ndef f(x):\n    return x\n") == []
+
+
+# ---------------------------------------------------------------------------------------------
 # (b) file length
 
 

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import anchor_field, anchor_residual, default_manifold_tol
 from skillgeo.manifold.graph import neighborhood_graph
 from skillgeo.manifold.lsml import fit
@@ -85,7 +86,7 @@ class LearnReport:
         return dataclasses.asdict(self)
 
 
-@partial(jax.jit, static_argnames=("task_fn",))
+@partial(jit, static_argnames=("task_fn",))
 def _task_batch(task_fn, q):
     return jax.vmap(task_fn)(q)
 

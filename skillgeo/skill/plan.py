@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import anchor_field, default_manifold_tol, off_manifold
 from skillgeo.geodesics.reaching import Reach, reach_pose
 from skillgeo.geodesics.stick_shorten import StickShorten
@@ -96,13 +97,13 @@ def resolve_start(model: TangentModel, start) -> np.ndarray:
     return q
 
 
-@partial(jax.jit, static_argnames=("task_fn",))
+@partial(jit, static_argnames=("task_fn",))
 def _reach_many(model, q0, x, task_fn, tol):
     solver = Reach(task_fn, tol=tol, max_step=jnp.asarray(0.1, x.dtype), support=model.support, max_iter=200)
     return jax.vmap(reach_pose, in_axes=(None, 0, 0, None))(model, q0, x, solver)
 
 
-@partial(jax.jit, static_argnames=("n",))
+@partial(jit, static_argnames=("n",))
 def _segments(model, qa, qb, n):
     return geodesic_paths(model, qa, qb, StickShorten(max_iter=300), n_points=n)
 
@@ -152,13 +153,13 @@ def _refine(model, paths, data):
     return jax.vmap(jax.vmap(lambda p: solve_one(model, p)))(starts)
 
 
-@jax.jit
+@jit
 def _refine_many(model, paths, data_b):
     """`_refine` of requests [B, S, n, D] with their own obstacles (data_b: `_BATCHED` fields [B, ...])."""
     return jax.vmap(lambda p, d: _refine(model, p, d), in_axes=(0, _BATCHED))(paths, data_b)
 
 
-@jax.jit
+@jit
 def _pose_checks_many(model, q, data_b):
     """`_pose_checks` of requests' poses [B, W, D] with their own obstacles."""
     return jax.vmap(lambda p, d: _pose_checks(model, p, d), in_axes=(0, _BATCHED))(q, data_b)
@@ -182,7 +183,7 @@ def padded(fn, q: jax.Array, bucket: int = 1024) -> np.ndarray:
     return np.asarray(fn(jnp.concatenate([q, jnp.repeat(q[-1:], pad, axis=0)])))[:T]
 
 
-@jax.jit
+@jit
 def _constraint_rows(q, data):
     return constraint_values(robot_constraints, q, data)
 
