@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from skillgeo.experiments.nao_walk.summary import stats as _stats
+from skillgeo.experiments.nao_walk.summary import stats
 
 __all__ = ["Obstacles", "obstacles", "play_inputs", "mjx_obstacles", "scene_validation", "METHODS"]
 
@@ -94,10 +94,10 @@ def obstacles(cfg, skills, opts, seed: int):
     rl = lo.avoid_task_space(skills.swing(leg), leg, rj.path, ob, margin=cfg.obstacle_margin, max_iter=cfg.task_iter)
     jax.block_until_ready(rl.path)
     tl = time.perf_counter() - t
-    alg1 = {"leg_clearance_m": _stats(lo.leg_clearance(rj.path, leg, ob).min(1)),
-            "apex_m": _stats(np.asarray(gen.sole_paths(rj.path, leg))[:, :, 2].max(1)),
+    alg1 = {"leg_clearance_m": stats(lo.leg_clearance(rj.path, leg, ob).min(1)),
+            "apex_m": stats(np.asarray(gen.sole_paths(rj.path, leg))[:, :, 2].max(1)),
             "status_counts": _counts(rj.status), "seconds_incl_compile": tj}
-    lift = {"status_counts": _counts(rl.status), "max_joint_move_rad": _stats(np.abs(np.asarray(rl.path - rj.path)).max((1, 2))),
+    lift = {"status_counts": _counts(rl.status), "max_joint_move_rad": stats(np.abs(np.asarray(rl.path - rj.path)).max((1, 2))),
             "seconds": tl}
     rj = rl
     clear = {"unconstrained": lo.leg_clearance(swing, leg, ob), "joint": lo.leg_clearance(rj.path, leg, ob),
@@ -108,11 +108,11 @@ def obstacles(cfg, skills, opts, seed: int):
     cw, bw = zip(*(scene.to_world(ob.capsules[k], ob.boxes[k], sup) for k in range(len(ok))))
 
     def method_metrics(k, res, secs):
-        m = {"leg_clearance_m": _stats(clear[k].min(1)), "apex_m": _stats(soles[k][:, :, 2].max(1)),
+        m = {"leg_clearance_m": stats(clear[k].min(1)), "apex_m": stats(soles[k][:, :, 2].max(1)),
              "hit_cases_leg_proxies": int((clear[k].min(1) < 0).sum())}
         if res is not None:
             m.update({"status_counts": _counts(res.status),
-                      "length_ratio": _stats(np.asarray(res.length) / np.asarray(path_len(swing))),
+                      "length_ratio": stats(np.asarray(res.length) / np.asarray(path_len(swing))),
                       "seconds_incl_compile": secs})
         return m
 
@@ -121,12 +121,12 @@ def obstacles(cfg, skills, opts, seed: int):
 
     m = {"n_cases": int(len(ok)), "n_generated": int(cfg.n_obstacle), "kinds": list(cfg.obstacle_kinds), "post_radius_m": cfg.post_radius,
          "box_height_m": cfg.box_height, "gap_m": cfg.obstacle_gap, "margin_task_m": cfg.obstacle_margin,
-         "margin_joint_m": cfg.joint_margin, "endpoint_clearance_m": _stats(np.minimum(clear["unconstrained"][:, 0],
+         "margin_joint_m": cfg.joint_margin, "endpoint_clearance_m": stats(np.minimum(clear["unconstrained"][:, 0],
                                                                                         clear["unconstrained"][:, -1])),
-         "n_obstacle_points": _stats(mask.sum(1)),
+         "n_obstacle_points": stats(mask.sum(1)),
          "unconstrained": method_metrics("unconstrained", None, 0.0),
          "joint_space_points": method_metrics("joint", rj, tj), "task_space_fk": method_metrics("task", rt, tt)}
-    m["task_space_fk"]["min_constraint_m"] = _stats(np.asarray(rt.min_constraint))
+    m["task_space_fk"]["min_constraint_m"] = stats(np.asarray(rt.min_constraint))
     m["joint_space_points"].update({"algorithm1": alg1, "lift": lift})
     avoid = {"joint": gen.with_swing(skills, leg, base, rj.path, opts), "task": gen.with_swing(skills, leg, base, rt.path, opts)}
     return Obstacles(base, ob, np.stack(cw), np.stack(bw), soles["unconstrained"], soles["joint"], soles["task"],
@@ -157,7 +157,7 @@ def play_inputs(cfg, obst: Obstacles, method: str):
 
 def _scene_metrics(rows_contact, stable, err) -> dict:
     return {"cases_with_contact": int((np.asarray(rows_contact) > 0).sum()), "contact_steps": [int(v) for v in rows_contact],
-            "stable": int(np.sum(stable)), "foot_error_m": _stats(err)}
+            "stable": int(np.sum(stable)), "foot_error_m": stats(err)}
 
 
 def mjx_obstacles(cfg, obst: Obstacles) -> dict:
@@ -184,7 +184,7 @@ def mjx_obstacles(cfg, obst: Obstacles) -> dict:
     for j, k in enumerate(METHODS):
         sl = slice(j * K, (j + 1) * K)
         out[k] = {**_scene_metrics(o["contact_steps"][sl], o["stable"][sl], o["foot_error"][sl]),
-                  "min_contact_dist_m": _stats(o["min_contact_dist"][sl]), "support_slip_m": _stats(o["support_slip"][sl])}
+                  "min_contact_dist_m": stats(o["min_contact_dist"][sl]), "support_slip_m": stats(o["support_slip"][sl])}
     out.update({"n_cases": K, "feedforward": bool(cfg.feedforward), "compile_s": tm["compile_s"], "run_s": tm["run_s"]})
     return out
 
@@ -209,12 +209,12 @@ def scene_validation(cfg, obst: Obstacles) -> dict:
             "cases_with_contact": int(sum(r["contact_steps"] > 0 for r in rows)),
             "contact_steps": [r["contact_steps"] for r in rows],
             "contact_geoms": sorted({g for r in rows for g in r["contact_geoms"]}),
-            "min_distance_any_geom_m": _stats([r["min_distance"] for r in rows]),
+            "min_distance_any_geom_m": stats([r["min_distance"] for r in rows]),
             "closest_geoms": sorted({r["closest_geom"] for r in rows if r["closest_geom"]}),
             "stable": int(sum(r["stable"] for r in rows)),
-            "foot_error_m": _stats([r["foot_error"] for r in rows]),
-            "support_slip_m": _stats([r["max_support_slip"] for r in rows]),
-            "swing_foot_floor_impulse_Ns": _stats([r["swing_floor_force"] for r in rows]),
+            "foot_error_m": stats([r["foot_error"] for r in rows]),
+            "support_slip_m": stats([r["max_support_slip"] for r in rows]),
+            "swing_foot_floor_impulse_Ns": stats([r["swing_floor_force"] for r in rows]),
         }
     out["n_cases"] = obst.n
     out["feedforward"] = bool(cfg.feedforward)

@@ -43,7 +43,7 @@ from skillgeo.sim.mjx import put_model
 from skillgeo.sim.rotations import tilt_deg
 from skillgeo.status import Status
 
-__all__ = ["RolloutOptions", "RolloutOutcome", "make_mjx_model", "rollout_batch", "rollout_sharded",
+__all__ = ["servo_target", "RolloutOptions", "RolloutOutcome", "make_mjx_model", "rollout_batch", "rollout_sharded",
            "cpu_outcomes", "outcome_dict"]
 
 
@@ -131,10 +131,7 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
     has_ball = radius > 0
 
     def ctrl_at(i):
-        i = jnp.minimum(i, T - 1)
-        k = jnp.minimum(i // R, P - 2)
-        s = (i - k * R).astype(dt) / R
-        return targets[k] + s * (targets[k + 1] - targets[k])
+        return servo_target(targets, i, R, T)
 
     def row(carry, i):
         d, fell_at, finite, slip, bmin, bbox, tmax = carry
@@ -168,6 +165,16 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
     return RolloutOutcome(status, stable, fell, fell_at, finite, nanf(d.qpos[2]), nanf(tilt_deg(d.qpos[3:7])),
                           tmax, nanf(foot_err), nanf(sw[2]), nanf(slip), bmin, bbox,
                           has_ball & (bmin < opts.foot_radius))
+
+
+def servo_target(targets: jax.Array, i, rows_per_segment: int, n_rows: int) -> jax.Array:
+    """Servo target at control row i: targets [P, nu] interpolated linearly over rows_per_segment
+    rows per segment, held at the last pose from row n_rows - 1 on."""
+    P, R = targets.shape[0], rows_per_segment
+    i = jnp.minimum(i, n_rows - 1)
+    k = jnp.minimum(i // R, P - 2)
+    s = (i - k * R).astype(targets.dtype) / R
+    return targets[k] + s * (targets[k + 1] - targets[k])
 
 
 @partial(jax.jit, static_argnames=("opts", "ids"))

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from skillgeo.robots.nao.rollout import RolloutOptions
+from skillgeo.robots.nao.rollout import RolloutOptions, servo_target
 from skillgeo.robots.nao.scene import OBSTACLE_PREFIX
 from skillgeo.sim.jax_compat import use_xla_cholesky_on_cpu
 from skillgeo.sim.mjx import put_model
@@ -71,10 +71,7 @@ def _one(mx, qpos0, targets, swing_leg, goal_xy, obs_pos, *, opts: RolloutOption
     mask = jnp.asarray(pair_mask)
 
     def ctrl_at(i):
-        i = jnp.minimum(i, T - 1)
-        k = jnp.minimum(i // R, P - 2)
-        s = (i - k * R).astype(dt) / R
-        return targets[k] + s * (targets[k + 1] - targets[k])
+        return servo_target(targets, i, R, T)
 
     def substep(_, x):
         d, n, dmin = x
