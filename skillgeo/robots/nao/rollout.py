@@ -43,7 +43,7 @@ from skillgeo.sim.mjx import put_model
 from skillgeo.sim.rotations import tilt_deg
 from skillgeo.status import Status
 
-__all__ = ["servo_target", "RolloutOptions", "RolloutOutcome", "make_mjx_model", "rollout_batch", "rollout_sharded",
+__all__ = ["rest_data", "servo_target", "RolloutOptions", "RolloutOutcome", "make_mjx_model", "rollout_batch", "rollout_sharded",
            "cpu_outcomes", "outcome_dict"]
 
 
@@ -118,9 +118,7 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
     R = opts.rows_per_segment
     T = (P - 1) * R + 1
     n_rows = T + opts.settle_rows
-    d = mjx.make_data(mx)
-    d = d.replace(qpos=qpos0.astype(d.qpos.dtype), qvel=jnp.zeros_like(d.qvel))
-    d = mjx.forward(mx, d)
+    d = rest_data(mx, qpos0)
     left = swing_leg == 0
     sw_site = jnp.where(left, l_site, r_site)
     su_site = jnp.where(left, r_site, l_site)
@@ -165,6 +163,14 @@ def _rollout_one(mx, qpos0, targets, swing_leg, goal_xy, ball, *, opts: RolloutO
     return RolloutOutcome(status, stable, fell, fell_at, finite, nanf(d.qpos[2]), nanf(tilt_deg(d.qpos[3:7])),
                           tmax, nanf(foot_err), nanf(sw[2]), nanf(slip), bmin, bbox,
                           has_ball & (bmin < opts.foot_radius))
+
+
+def rest_data(mx, qpos0: jax.Array):
+    """MJX data at rest in pose qpos0 [nq] (zero velocity), after `mjx.forward`."""
+    from mujoco import mjx
+
+    d = mjx.make_data(mx)
+    return mjx.forward(mx, d.replace(qpos=qpos0.astype(d.qpos.dtype), qvel=jnp.zeros_like(d.qvel)))
 
 
 def servo_target(targets: jax.Array, i, rows_per_segment: int, n_rows: int) -> jax.Array:

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from skillgeo.robots.nao.rollout import RolloutOptions, servo_target
+from skillgeo.robots.nao.rollout import RolloutOptions, rest_data, servo_target
 from skillgeo.robots.nao.scene import OBSTACLE_PREFIX
 from skillgeo.sim.jax_compat import use_xla_cholesky_on_cpu
 from skillgeo.sim.mjx import put_model
@@ -61,9 +61,7 @@ def _one(mx, qpos0, targets, swing_leg, goal_xy, obs_pos, *, opts: RolloutOption
     P = targets.shape[0]
     R = opts.rows_per_segment
     T = (P - 1) * R + 1
-    d = mjx.make_data(mx)
-    d = d.replace(qpos=qpos0.astype(d.qpos.dtype), qvel=jnp.zeros_like(d.qvel))
-    d = mjx.forward(mx, d)
+    d = rest_data(mx, qpos0)
     left = swing_leg == 0
     sw_site = jnp.where(left, l_site, r_site)
     su_site = jnp.where(left, r_site, l_site)
