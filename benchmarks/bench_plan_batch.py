@@ -72,8 +72,13 @@ def run(d: Path, batches, out: Path) -> None:
     for B in batches:
         reqs = requests(B, model, robot)
         t0 = time.perf_counter()
-        plan_many(model, robot, reqs, timing=False)
+        first = plan_many(model, robot, reqs, timing=False)
         compile_s = time.perf_counter() - t0
+        st = [p.status.name.lower() for p in first]  # kept if the timed call is cut short
+        rows.append({"batch": B, "first_call_s": compile_s, "statuses": {s: st.count(s) for s in sorted(set(st))}})
+        print(json.dumps(rows[-1]), flush=True)
+        save(out, rows)
+        rows.pop()
         t0 = time.perf_counter()
         plans = plan_many(model, robot, reqs, timing=False)
         wall = time.perf_counter() - t0
@@ -83,8 +88,14 @@ def run(d: Path, batches, out: Path) -> None:
                      "statuses": {s: st.count(s) for s in sorted(set(st))},
                      "iterations_median": float(np.median(its)) if its else None, "iterations_max": int(max(its)) if its else None})
         print(json.dumps(rows[-1]), flush=True)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({"device": str(jax.devices()[0]), "jax": jax.__version__, "rows": rows}, indent=1))
+        save(out, rows)
+
+
+def save(out: Path, rows) -> None:
+    import jax
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"device": str(jax.devices()[0]), "jax": jax.__version__, "rows": rows}, indent=1))
 
 
 def main(argv=None):
