@@ -247,13 +247,18 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     np.testing.assert_array_equal(np.asarray(m2.diagnostics.objective_history),
                                   np.asarray(cap_model.diagnostics.objective_history))
     # a version-1 file written before objective_history was recorded still loads (NaN history)
+    np.testing.assert_array_equal(np.asarray(m2.diagnostics.centre_residuals),
+                                  np.asarray(cap_model.diagnostics.centre_residuals))
+    # a version-1 file written before objective_history / centre_residuals were recorded still loads (NaN)
     data = dict(np.load(p))
-    del data["diag_objective_history"]
+    del data["diag_objective_history"], data["diag_centre_residuals"]
     older = tmp_path / "older.npz"
     np.savez(older, **data)
     m3 = sg.load(older)
     assert np.all(np.isnan(np.asarray(m3.diagnostics.objective_history)))
     assert m3.diagnostics.objective_history.shape == cap_model.diagnostics.err_history.shape
+    assert np.all(np.isnan(np.asarray(m3.diagnostics.centre_residuals)))
+    assert m3.diagnostics.centre_residuals.shape == cap_model.theta.shape[:1]
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

@@ -59,6 +59,7 @@ __all__ = [
     "ALSState",
     "als",
     "als_restarts",
+    "centre_residuals",
     "eps_step",
     "objective",
     "theta_step",
@@ -149,6 +150,21 @@ def objective(theta, eps, Phi, Delta, lam_eps, reg) -> tuple[jax.Array, jax.Arra
     th = theta.transpose(0, 2, 1).reshape(-1, theta.shape[1])  # [(f d), D]
     data = jnp.sum(r**2)
     return data + lam_eps * jnp.sum(eps**2) + jnp.sum(th * (reg @ th)), data
+
+
+def centre_residuals(theta, eps, Phi, Delta) -> jax.Array:
+    """[f] the relative data residual around each feature (`FitDiagnostics.centre_residuals`).
+
+    theta [f, D, d], eps [E, d], Phi [E, f] midpoint features, Delta [E, D] (zero padding rows add
+    nothing).  With r_e = H(xbar_e) eps_e - Delta_e and weights w_ek = |Phi_ek|:
+    sum_e w_ek ||r_e||^2 / sum_e w_ek ||Delta_e||^2.  For normalised RBFs (rows of Phi sum to 1) the
+    numerators and denominators sum over k to the totals of the relative residual.
+    """
+    H = jnp.einsum("ek,kDd->eDd", Phi, theta)
+    r2 = jnp.sum((jnp.einsum("eDd,ed->eD", H, eps) - Delta) ** 2, axis=1)
+    w = jnp.abs(Phi)
+    den = w.T @ jnp.sum(Delta**2, axis=1)
+    return (w.T @ r2) / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
 
 
 def als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter: int) -> ALSState:
@@ -381,6 +397,7 @@ def fit(
         i, j = edges[:, 0], edges[:, 1]
         Delta = Xj[j] - Xj[i]
         Phi = feat(0.5 * (Xj[i] + Xj[j]))
+        Phi_features = Phi  # the features themselves (the whitened coordinates replace Phi below)
         dPhi = feat(Xj[i]) - feat(Xj[j])
         s2 = jnp.mean(jnp.sum(Delta**2, axis=1))
         if not (bool(jnp.all(jnp.isfinite(Phi))) and bool(jnp.all(jnp.isfinite(dPhi)))):
@@ -423,6 +440,9 @@ def fit(
         if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
             raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
 
+    with jax.default_matmul_precision("highest"):
+        per_centre = centre_residuals(theta, st.eps[best], jnp.pad(Phi_features, ((0, pad), (0, 0))), Delta)
+
     if store_paths is None:
         store_paths = n <= 3000
     if store_paths:
@@ -440,6 +460,7 @@ def fit(
         restart_errors=st.loss,
         n_iter=st.it[best],
         residual=st.history[best][st.it[best] - 1],
+        centre_residuals=per_centre,
     )
     return TangentModel(
         theta=theta,

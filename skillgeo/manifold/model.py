@@ -34,7 +34,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history"],
+    data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history", "centre_residuals"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +50,11 @@ class FitDiagnostics:
       `skillgeo.manifold.lsml`) of the kept restart after each alternation (NaN after it
       stopped; objective_history[n_iter - 1] == restart_errors[kept]).  All NaN in a model
       loaded from a file written before it was recorded.
+    centre_residuals: [f] where the model is weak: the relative data residual around each feature,
+      sum_e w_ek ||H(xbar_e) eps_e - Delta_e||^2 / sum_e w_ek ||Delta_e||^2 over the edges, w_ek =
+      |phi_k(xbar_e)| (`skillgeo.manifold.lsml.centre_residuals`); a centre far above `residual` has
+      tangents that fit its data poorly.  NaN in a model loaded from a file written before it was
+      recorded.
     """
 
     err_history: jax.Array
@@ -57,6 +62,7 @@ class FitDiagnostics:
     n_iter: jax.Array
     residual: jax.Array
     objective_history: jax.Array
+    centre_residuals: jax.Array
 
 
 @partial(
