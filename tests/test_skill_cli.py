@@ -47,6 +47,7 @@ def test_learn_plan_check_small(skill, capsys):
     d = skill
     rep = json.loads((d / "model.report.json").read_text())
     assert rep["dim"] == 3 and rep["heldout_residual"] < 1e-3
+    assert 0 <= rep["centre_residual_median"] <= rep["centre_residual_max"] and rep["weakest_centre"] >= 0
     rc, _, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
                      ",".join(map(str, VIA)), "--n-points", 20, "-o", d / "free.csv")
     assert rc == 0, err
@@ -83,6 +84,7 @@ def _learn_plan_check(skill, capsys):
     rep = json.loads((d / "model.report.json").read_text())
     assert rep["dim"] == 3 and rep["task_site"] == "tool" and rep["heldout_residual"] < 1e-3
     assert rep["heldout_off_manifold_median"] <= rep["manifold_tol"]  # half the trajectories held out: the max is larger
+    assert 0 <= rep["centre_residual_median"] <= rep["centre_residual_max"] and rep["weakest_centre"] >= 0
     assert (d / "model.tangents.png").stat().st_size > 1000
     rc, out, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
                        ",".join(map(str, GOAL)), "--via", ",".join(map(str, VIA)), "--sphere", ",".join(map(str, SPHERE)),

@@ -102,6 +102,8 @@ def learn_main(args: argparse.Namespace) -> int:
     print(f"  held-out tangent residual {rep['heldout_residual']:.3g} (train {rep['train_residual']:.3g}); held-out "
           f"demos off the manifold: median {rep['heldout_off_manifold_median']:.3g}, max "
           f"{rep['heldout_off_manifold_max']:.3g} (tolerance {rep['manifold_tol']:.3g})")
+    print(f"  per-centre residual: median {rep['centre_residual_median']:.3g}, weakest centre "
+          f"#{rep['weakest_centre']} {rep['centre_residual_max']:.3g}")
     if rep.get("dim_cv"):
         print(f"  dimension: {rep['dim_cv']['rule']} over {rep['dim_cv']['dims']}: "
               + ", ".join(f"{e:.2g}" for e in rep["dim_cv"]["heldout_error"]))

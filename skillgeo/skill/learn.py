@@ -67,7 +67,8 @@ class LearnReport:
     table, or None when given), n_rbf_cv, heldout_residual (mean over folds at the chosen setting),
     train_residual, heldout_off_manifold (max and median |r| of held-out demonstration samples, in
     joint units), manifold_tol (the default certificate threshold), n_samples, n_trajectories,
-    graph_edges."""
+    graph_edges, centre_residual_max / centre_residual_median (`FitDiagnostics.centre_residuals` of the
+    final fit: where the model is weak) and weakest_centre (that centre's index)."""
 
     dim: int
     n_rbf: int
@@ -81,6 +82,9 @@ class LearnReport:
     n_samples: int
     n_trajectories: int
     graph_edges: int
+    centre_residual_max: float = float("nan")
+    centre_residual_median: float = float("nan")
+    weakest_centre: int = -1
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -170,5 +174,7 @@ def learn(qpos, traj, task_fn: Callable, options: LearnOptions = LearnOptions(),
     graph = neighborhood_graph(X, task=task, traj=traj)
     model = fit(X, graph, dim, n_rbf, key=jax.random.key(options.seed), restarts=options.restarts)
     tol = float(default_manifold_tol(anchor_field(model)))
-    report = LearnReport(dim, n_rbf, dim_cv, n_rbf_cv, held, train, off_max, off_med, tol, N, n_traj, int(len(graph)))
+    cr = np.asarray(model.diagnostics.centre_residuals)
+    report = LearnReport(dim, n_rbf, dim_cv, n_rbf_cv, held, train, off_max, off_med, tol, N, n_traj, int(len(graph)),
+                         float(cr.max()), float(np.median(cr)), int(np.argmax(cr)))
     return model, report
