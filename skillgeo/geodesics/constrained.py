@@ -169,7 +169,7 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
     method = method.anchored(model)
     n = method.n_points
     geo = geodesic_path(model, q_start, q_end, method.coarse(), n_points=n, init=method.init,
-                        differentiable=differentiable)
+                        differentiable=differentiable, second_start=False)  # phase 1 is a start: one is enough
     c = path_constraints(method, model, geo.length, q_start, q_end, obstacles, mask)
 
     def polished(path):
@@ -204,7 +204,8 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
         fn = partial(constrained_path, method=method, differentiable=True)
         return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
     n = method.n_points
-    geo = geodesic_paths(model, q_start, q_end, method.coarse(), n_points=n, init=method.init, sizes=sizes)
+    geo = geodesic_paths(model, q_start, q_end, method.coarse(), n_points=n, init=method.init, sizes=sizes,
+                         second_start=False)
     c = jax.vmap(path_constraints, in_axes=(None, None, 0, 0, 0, 0, 0))(method, model, geo.length, q_start, q_end,
                                                                         obstacles, mask)
     use_detour = jnp.zeros(q_start.shape[:1], bool)

@@ -58,7 +58,10 @@ def solve(solver: Solver, model, y0, consts=None, *, mode: str = "while", sizes=
       y0: the solver's start (e.g. an initial path [n, D]); [B, ...] in mode "staged".
       consts: per-instance constants (a pytree, [B, ...] leaves in mode "staged") or None.
       mode: "while", "scan" (differentiable, `solver.max_iter` steps) or "staged" (a batch).
-      sizes, active, steps_per_trip: mode "staged" only (see `staged_while`); active [B] bool.
+      sizes: mode "staged" only (see `staged_while`).  active: [B] bool in mode "staged" (see
+        `staged_while`); [] bool in modes "while" and "scan": False stops the instance before its
+        first step (under a user's vmap a lane that is not active costs no loop trips of its own).
+      steps_per_trip: see `trip`.
     """
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
@@ -67,8 +70,11 @@ def solve(solver: Solver, model, y0, consts=None, *, mode: str = "while", sizes=
         return staged_while(lambda s, c=None: solver.step(model, s, c), lambda s, c=None: solver.terminate(model, s, c),
                             state, sizes, consts=consts, active=active, steps_per_trip=steps_per_trip)
     state = solver.init(model, y0, consts)
-    return iterate(lambda s: solver.step(model, s, consts), lambda s: solver.terminate(model, s, consts), state,
-                   solver.max_iter, mode == "scan", steps_per_trip=steps_per_trip)
+    done = lambda s: solver.terminate(model, s, consts)  # noqa: E731
+    if active is not None:
+        done = lambda s, d=done: d(s) | ~active  # noqa: E731
+    return iterate(lambda s: solver.step(model, s, consts), done, state, solver.max_iter, mode == "scan",
+                   steps_per_trip=steps_per_trip)
 
 
 def iterate(step, done, state, max_iter: int, differentiable: bool, steps_per_trip: int | None = None):
