@@ -22,12 +22,15 @@ import numpy as np
 
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import cached_anchor_field
-from skillgeo.geodesics.driver import solve, stage_sizes
+from skillgeo.geodesics.driver import STAGES, _backend, solve, stage_sizes
 from skillgeo.geodesics.initial import INITS, initial_path
 from skillgeo.geodesics.inputs import check_choice, check_count, check_endpoints, check_number, guard_reverse_mode
 from skillgeo.geodesics.stick_shorten import GeodesicResult, StickShorten
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
+
+# paths per chunk of the second start in a batch, per backend (`geodesic_paths`)
+CHUNK = {"cpu": 4, "gpu": STAGES["gpu"][1]}
 
 __all__ = ["GeodesicResult", "StickShorten", "geodesic", "geodesic_path", "geodesic_paths"]
 
@@ -65,8 +68,8 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     """A batch of geodesics [B, D] -> [B, D] (un-jitted kernel): the per-path loop under
     `staged_while` (stage capacities `sizes`, default per backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`, the second start
-    included: the paths that need it are gathered into chunks of the second stage's capacity
-    (a while loop over the chunks: none when every path succeeded), so the other paths pay nothing."""
+    included: the paths that need it are gathered into chunks of `CHUNK` paths (a while loop over
+    the chunks: none when no path needs it), so the other paths pay nothing."""
     solver = solver.anchored(model)
     if differentiable:
         fn = partial(geodesic_path, solver=solver, n_points=n_points, init=init, walk_steps=walk_steps,
@@ -80,8 +83,10 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     if not second_start or other is None:
         return first
     batch = q_start.shape[0]
-    stages = stage_sizes(batch) if sizes is None else tuple(sizes)
-    cap = stages[1] if len(stages) > 1 else batch
+    # a chunk steps all its paths until its slowest is done: small on a CPU, whose cost is per path
+    # (bench_core b64, 4 paths needing it: chunks of 8 cost +16% CPU time, of 4 +6%), the smallest
+    # stage on a GPU, whose trip costs the same up to there
+    cap = min(batch, CHUNK[_backend()]) if sizes is None else int(tuple(sizes)[-1])
     need = needs_second(solver, first)
     order = jnp.argsort(~need, stable=True)  # the paths that need it first
     n_need = jnp.sum(need)
