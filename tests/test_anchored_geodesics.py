@@ -98,8 +98,14 @@ def test_new_statuses_single_and_batched(case):
     assert int(single.status) == Status.OFF_MANIFOLD and not bool(single.converged)
     assert int(batch.status[0]) == Status.OFF_MANIFOLD and int(batch.status[1]) == Status.SUCCESS
     assert float(single.off_manifold) > 0.05
-    # first-order optimality out of reach: the loop rests (moves below tol) but is not optimal
-    stalled = sg.geodesic(model, A[2], B[2], max_iter=300, tol=1e-1)
-    stalled_b = sg.geodesic(model, A[2:4], B[2:4], tol=1e-1)
+    # first-order optimality out of reach: the loop rests (moves below tol) but is not optimal (one
+    # start: the second, the walk, rests close enough to the geodesic to be certified)
+    stalled = sg.geodesic(model, A[2], B[2], max_iter=300, tol=1e-1, second_start=False)
+    stalled_b = sg.geodesic(model, A[2:4], B[2:4], tol=1e-1, second_start=False)
     assert int(stalled.status) == Status.STALLED and not bool(stalled.converged)
     assert np.all(np.asarray(stalled_b.status) == Status.STALLED)
+    rescued = sg.geodesic(model, A[2], B[2], max_iter=300, tol=1e-1)
+    rescued_b = sg.geodesic(model, A[2:4], B[2:4], tol=1e-1)
+    assert int(rescued.status) == int(rescued_b.status[0]) and int(rescued.iterations) == int(rescued_b.iterations[0])
+    assert int(rescued.status) in (Status.SUCCESS, Status.STALLED)
+    assert int(rescued.iterations) > int(stalled.iterations)  # the second start ran, and is counted
