@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
-           "MODES"]
+           "MODES", "CHUNK", "chunk_size"]
 
 MODES = ("while", "scan", "staged")
 
@@ -143,6 +143,19 @@ def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = No
     while sizes[-1] // shrink >= smallest:
         sizes.append(sizes[-1] // shrink)
     return tuple(sizes)
+
+
+# instances per chunk of a follow-up solve over a gathered few of a batch (the second start of
+# `skillgeo.geodesics.unconstrained.geodesic_paths`), per backend: a chunk steps all its instances
+# until its slowest is done; small on a CPU, whose cost is per instance (bench_core b64, 4 paths
+# needing a second start: chunks of 8 cost +16% CPU time, of 4 +6%), the smallest stage on a GPU,
+# whose trip costs the same up to there
+CHUNK = {"cpu": 4, "gpu": STAGES["gpu"][1]}
+
+
+def chunk_size(batch: int) -> int:
+    """Static instances per chunk (`CHUNK`) for a batch of `batch`."""
+    return min(int(batch), CHUNK[_backend()])
 
 
 def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None,

@@ -22,15 +22,12 @@ import numpy as np
 
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import cached_anchor_field
-from skillgeo.geodesics.driver import STAGES, _backend, solve, stage_sizes
+from skillgeo.geodesics.driver import chunk_size, solve, stage_sizes
 from skillgeo.geodesics.initial import INITS, initial_path
 from skillgeo.geodesics.inputs import check_choice, check_count, check_endpoints, check_number, guard_reverse_mode
 from skillgeo.geodesics.stick_shorten import GeodesicResult, StickShorten
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
-
-# paths per chunk of the second start in a batch, per backend (`geodesic_paths`)
-CHUNK = {"cpu": 4, "gpu": STAGES["gpu"][1]}
 
 __all__ = ["GeodesicResult", "StickShorten", "geodesic", "geodesic_path", "geodesic_paths"]
 
@@ -68,7 +65,7 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     """A batch of geodesics [B, D] -> [B, D] (un-jitted kernel): the per-path loop under
     `staged_while` (stage capacities `sizes`, default per backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`, the second start
-    included: the paths that need it are gathered into chunks of `CHUNK` paths (a while loop over
+    included: the paths that need it are gathered into chunks of `driver.CHUNK` paths (a while loop over
     the chunks: none when no path needs it), so the other paths pay nothing."""
     solver = solver.anchored(model)
     if differentiable:
@@ -83,10 +80,7 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     if not second_start or other is None:
         return first
     batch = q_start.shape[0]
-    # a chunk steps all its paths until its slowest is done: small on a CPU, whose cost is per path
-    # (bench_core b64, 4 paths needing it: chunks of 8 cost +16% CPU time, of 4 +6%), the smallest
-    # stage on a GPU, whose trip costs the same up to there
-    cap = min(batch, CHUNK[_backend()]) if sizes is None else int(tuple(sizes)[-1])
+    cap = chunk_size(batch) if sizes is None else int(tuple(sizes)[-1])  # see `driver.CHUNK`
     need = needs_second(solver, first)
     order = jnp.argsort(~need, stable=True)  # the paths that need it first
     n_need = jnp.sum(need)
