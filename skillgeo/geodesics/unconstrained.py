@@ -115,7 +115,7 @@ def needs_second(solver: StickShorten, first: GeodesicResult) -> jax.Array:
     Measured on bench_core's 256 pairs: 25 failures, 8 of them not optimal, 5 of those rescued by
     the walk (none of the 17 optimal ones); on the sparse-band cylinder (tests/test_second_start.py)
     15 of the 16 rescued failures were not optimal."""
-    failed = (first.status == Status.STALLED) | (first.status == Status.OFF_MANIFOLD) | (first.status == Status.MAX_ITER)
+    failed = jnp.isin(first.status, jnp.asarray([Status.STALLED, Status.OFF_MANIFOLD, Status.MAX_ITER]))
     return failed & ~(first.optimality <= solver.optimality_tol)
 
 
