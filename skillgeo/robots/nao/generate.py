@@ -185,10 +185,12 @@ def step_kernel(planner: StepPlanner, start, goal, support_xy, opts: StepOptions
     r1 = reach_pose(sw_model, sw_model.samples[_nearest(planner.swing_tasks, x1)], x1, reach_sw)
     r2 = reach_pose(sh_model, r1.q, x2, reach_sh)
     geo = StickShorten(1e-6, 0.5, 0.5, opts.geo_iter)
-    g1 = geodesic_path(sw_model, r0.q, r1.q, geo.anchored(sw_model, field_sw), n_points=opts.n_swing)
+    # one start per path (second_start=False): a step whose path is not certified is reported by its
+    # status (step_status); a second solve under cond would add to the step program's compile (~90 s on 2 cores)
+    g1 = geodesic_path(sw_model, r0.q, r1.q, geo.anchored(sw_model, field_sw), n_points=opts.n_swing, second_start=False)
     lift = opts.min_apex > 0 and opts.lift_iter > 0
     swing = lift_swing(sw_model, g1.path, leg, opts.min_apex, opts.lift_iter) if lift else g1.path
-    g2 = geodesic_path(sh_model, r1.q, r2.q, geo.anchored(sh_model, field_sh), n_points=opts.n_shift)
+    g2 = geodesic_path(sh_model, r1.q, r2.q, geo.anchored(sh_model, field_sh), n_points=opts.n_shift, second_start=False)
     off = jnp.stack([path_certificates(sw_model, field_sw, swing)[1], g2.off_manifold])
     legs = jnp.concatenate([swing, g2.path[1:]])
     qpos = jax.vmap(lambda q: sk.leg_to_qpos(q, leg, support_xy))(legs)
