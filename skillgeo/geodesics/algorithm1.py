@@ -44,6 +44,7 @@ import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import AnchorField, anchor_step, manifold_tolerance, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
+from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
     clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
 )
@@ -58,6 +59,7 @@ MIN_SCALE = 1e-3  # the safeguard gives up shrinking the steps below this factor
 # in a row is at rest: the forces and the safeguard can cycle with moves above tol forever
 STALL_TOL = 1e-4
 STALL_ITERS = 3
+OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (Algorithm1.optimality_tol)
 
 
 class PathConstraints(NamedTuple):
@@ -96,7 +98,7 @@ class Algorithm1State(NamedTuple):
     data_fields=[
         "path", "length", "converged", "iterations", "status", "min_clearance",
         "constraint_ok", "clearance_radius", "geodesic_length", "max_curvature", "err_manifold", "detour",
-        "off_manifold",
+        "off_manifold", "optimality",
     ],
     meta_fields=[],
 )
@@ -126,6 +128,7 @@ class ConstrainedResult:
     err_manifold: jax.Array
     detour: jax.Array
     off_manifold: jax.Array
+    optimality: jax.Array
 
 
 def clearance(path, obstacles, mask) -> jax.Array:
@@ -174,7 +177,7 @@ def forces(path, obstacles, mask, ell, r_inf):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "anchor"],
+    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "optimality_tol", "anchor"],
     meta_fields=["max_iter", "smoothing", "stick", "precondition"],
 )
 @dataclasses.dataclass(frozen=True)
@@ -196,11 +199,22 @@ class Algorithm1:
     precondition: bool = False
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
+    optimality_tol: jax.Array | float = OPTIMALITY_TOL
     anchor: AnchorField | None = None  # the model's `anchor_field` (set by ConstrainedGeodesic.anchored)
 
     def manifold_tolerance(self) -> jax.Array:
         """[] the largest off_manifold of a successful path (<= 0: `anchor.default_manifold_tol`)."""
         return manifold_tolerance(self.manifold_tol, self.anchor)
+
+    def optimality(self, path: jax.Array, Q: jax.Array, c: PathConstraints) -> jax.Array:
+        """[] `kkt_optimality` of path [n, D] (frames Q [n, D, d]) under the point clearances
+        h_k(q_i) = ||q_i - o_k|| - clear_r of the valid obstacle points (gradient (q_i - o_k) / ||q_i - o_k||),
+        epsilon-active within the force range (h < r_inf - clear_r: where the obstacles push)."""
+        diff = path[1:-1, None, :] - c.obstacles[None, :, :]  # [n-2, m, D]
+        d = safe_norm(diff)
+        h = jnp.where(c.mask[None, :], d - c.clear_r, jnp.inf)
+        u = diff / jnp.maximum(d, jnp.finfo(path.dtype).tiny)[..., None]
+        return kkt_optimality(path, Q, h, jnp.einsum("kmD,kDd->kmd", u, Q[1:-1]), c.r_inf - c.clear_r)
 
     def init(self, model: TangentModel, path0: jax.Array, c: PathConstraints) -> Algorithm1State:
         dt = path0.dtype
@@ -256,7 +270,9 @@ class Algorithm1:
         pts = jnp.concatenate([s.path, 0.5 * (s.path[1:] + s.path[:-1])])
         off = off_manifold(model, self.anchor, pts, jnp.concatenate([Q, Qm]))
         finite = jnp.all(jnp.isfinite(s.path)) & jnp.isfinite(err) & jnp.isfinite(cl)
-        status = jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER)
+        opt = self.optimality(s.path, Q, c)
+        status = jnp.where(s.converged, jnp.where(opt <= self.optimality_tol, Status.SUCCESS, Status.STALLED),
+                           Status.MAX_ITER)
         status = jnp.where(off > self.manifold_tolerance(), Status.OFF_MANIFOLD, status)
         status = jnp.where(c.infeasible, Status.ENDPOINT_IN_CLEARANCE, status)
         status = jnp.where(c.outside, Status.OUTSIDE_SUPPORT, status)
@@ -275,4 +291,5 @@ class Algorithm1:
             err_manifold=err,
             detour=c.detour,
             off_manifold=off,
+            optimality=opt,
         )

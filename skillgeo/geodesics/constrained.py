@@ -39,7 +39,7 @@ from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import AnchorField, anchor_field, cached_anchor_field
 from skillgeo.geodesics.algorithm1 import (
-    Algorithm1, ConstrainedResult, PathConstraints, clearance, clearance_of,
+    Algorithm1, Algorithm1State, ConstrainedResult, PathConstraints, clearance, clearance_of,
 )
 from skillgeo.geodesics.detour import detour_path, segment_clearances
 from skillgeo.geodesics.driver import solve
@@ -47,14 +47,15 @@ from skillgeo.geodesics.initial import INITS
 from skillgeo.geodesics.inputs import (
     check_choice, check_count, check_endpoints, check_number, check_real, concrete_or_traced, guard_reverse_mode, in_dtype,
 )
-from skillgeo.geodesics.path import safe_norm
-from skillgeo.geodesics.stick_shorten import STICK_SHORTEN_FIELDS, StickShorten, endpoints_outside
+from skillgeo.geodesics.path import path_length, safe_norm
+from skillgeo.geodesics.task_space import TaskSpaceConstrained
+from skillgeo.geodesics.stick_shorten import STICK_SHORTEN_FIELDS, StickShorten, endpoints_outside, path_certificates
 from skillgeo.geodesics.unconstrained import geodesic_path, geodesic_paths, stick_shorten_solver
 from skillgeo.manifold.model import TangentModel
 
 __all__ = ["ConstrainedResult", "ConstrainedGeodesic", "ClearStickShorten", "constrained_geodesic",
            "constrained_path", "constrained_paths", "clearance", "keep_segments_clear", "path_constraints",
-           "COARSE_TOL", "TIGHTEN_TOL", "MIN_CLEARANCE", "START_CLIP"]
+           "COARSE_TOL", "TIGHTEN_TOL", "MIN_CLEARANCE", "START_CLIP", "POLISH_ITER", "clearance_rows", "kkt_polish"]
 
 # the detour's tightening stops at moves <= this * length: Algorithm 1 polishes the path next
 # (1e-3 against 1e-6: the same lengths and clearances on 2 x 256 bench cases, 21 -> ~8 iterations)
@@ -69,6 +70,9 @@ MIN_CLEARANCE = 1e-3
 # 64 pairs: in every phase, median iterations 7 -> 9, the slowest 309 -> 916; in the coarse phase only,
 # one path of 49 to another local optimum 8% longer)
 START_CLIP = 0.5
+# phase 4's iteration cap (`kkt_polish`): on bench_core's 128 pairs 30 and 100 give 63 and 66 SUCCESS of the 105
+# paths at rest (median 20 polish iterations either way)
+POLISH_ITER = 100
 
 
 def keep_segments_clear(old, new, obstacles, mask, clear_r, passes: int = 3):
@@ -102,12 +106,13 @@ class ClearStickShorten(StickShorten):
 
 
 @partial(jax.tree_util.register_dataclass, data_fields=["geodesic", "algorithm1", "clearance", "skin"],
-         meta_fields=["detour", "n_points", "init"])
+         meta_fields=["detour", "n_points", "init", "polish_iter"])
 @dataclasses.dataclass(frozen=True)
 class ConstrainedGeodesic:
     """The settings of the whole method: geodesic, the start geodesic's solver (its tol is the
     polish tolerance); algorithm1; clearance [] (0: 2 ell); skin [] (force range (1 + skin)
-    clearance); static: detour (graph detour start), n_points, init ("graph" or "walk")."""
+    clearance); static: detour (graph detour start), n_points, init ("graph" or "walk"), polish_iter
+    (the iteration cap of phase 4, `kkt_polish`; 0: none)."""
 
     geodesic: StickShorten = StickShorten()
     algorithm1: Algorithm1 = Algorithm1()
@@ -116,6 +121,7 @@ class ConstrainedGeodesic:
     detour: bool = True
     n_points: int = 32
     init: str = "graph"
+    polish_iter: int = POLISH_ITER
 
     def anchored(self, model: TangentModel, field: AnchorField | None = None) -> "ConstrainedGeodesic":
         """These settings with the model's `AnchorField` in every solver (computed unless given or
@@ -134,11 +140,50 @@ class ConstrainedGeodesic:
         """The geodesic phases' solver: `geodesic` with the shorten step clipped to `START_CLIP`."""
         return dataclasses.replace(self.geodesic, shorten_clip=START_CLIP)
 
+    def kkt_polisher(self) -> TaskSpaceConstrained:
+        """Phase 4's solver: `TaskSpaceConstrained` on the point clearances (`clearance_rows`, in units
+        of the clearance), skin / 3 (its KKT band 3 x skin / 3 is Algorithm 1's force range), one round."""
+        return TaskSpaceConstrained(clearance_rows, skin=self.skin / 3.0, max_iter=self.polish_iter, respace=0,
+                                    anchor=self.algorithm1.anchor)
+
     def tighten(self) -> ClearStickShorten:
         """Phase 2's detour tightening."""
         g = self.polish()
         fields = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
         return ClearStickShorten(**{**fields, "tol": jnp.maximum(g.tol, TIGHTEN_TOL)})
+
+
+def clearance_rows(q: jax.Array, data) -> jax.Array:
+    """[m] the point clearances (||q - o_k|| - clear_r) / clear_r of q [D] (+inf: a masked point);
+    data = (obstacles [m, D], mask [m], clear_r [])."""
+    obstacles, mask, clear_r = data
+    return jnp.where(mask, (safe_norm(q - obstacles) - clear_r) / clear_r, jnp.inf)
+
+
+def kkt_polish(method: ConstrainedGeodesic, model: TangentModel, s: Algorithm1State, c: PathConstraints, *,
+               batched: bool = False, sizes=None) -> Algorithm1State:
+    """Phase 4: Algorithm 1's rest points balance springs, repulsion and smoothing, not length (on bench_core's
+    128 pairs the 72 detours rest at `kkt_optimality` 0.01-0.25, median 0.11), so a path that Algorithm 1 moved
+    and left at rest gets up to `polish_iter` iterations of `ConstrainedGeodesic.kkt_polisher`.  Its path replaces
+    Algorithm 1's when it is finite, keeps the segment clearance, is not longer and lies within manifold_tol of the
+    data (off_manifold); the iterations add up.
+    `Algorithm1.finish` then certifies whichever path it is.  batched: s and c carry a leading axis [B]."""
+    ts = method.kkt_polisher()
+    data = (c.obstacles, c.mask, c.clear_r)
+    go = s.converged & (s.it > 0)
+    if batched:
+        t = solve(ts, model, s.path, data, mode="staged", active=go, sizes=sizes)
+    else:
+        t = jax.lax.cond(go, lambda: solve(ts, model, s.path, data), lambda: ts.init(model, s.path, data))
+    cl = (jax.vmap(clearance_of) if batched else clearance_of)(t.path, c)
+    length = jax.vmap(path_length) if batched else path_length
+    finite = jnp.all(jnp.isfinite(t.path), axis=(-2, -1))
+    off = (jax.vmap if batched else lambda f: f)(lambda p: path_certificates(model, ts.anchor, p)[1])(t.path)
+    take = (go & finite & (cl >= c.clear_r) & (length(t.path) <= length(s.path))
+            & (off <= method.algorithm1.manifold_tolerance()))
+    w = take[..., None, None]
+    return s._replace(path=jnp.where(w, t.path, s.path), it=s.it + jnp.where(take, t.it, 0),
+                      min_clear=jnp.where(take, cl, s.min_clear), length=length(jnp.where(w, t.path, s.path)))
 
 
 def path_constraints(method: ConstrainedGeodesic, model: TangentModel, geo_length, q_start, q_end, obstacles,
@@ -190,6 +235,8 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
                                           lambda: (polished(geo.path), jnp.asarray(False)))
     c = c._replace(detour=used_detour)
     s = solve(method.algorithm1, model, path0, c, mode=mode)
+    if method.polish_iter > 0 and not differentiable:
+        s = kkt_polish(method, model, s, c)
     return method.algorithm1.finish(model, s, c)
 
 
@@ -217,6 +264,8 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
     path0 = jnp.where(use_detour[:, None, None], tight, polished) if method.detour else polished
     c = c._replace(detour=use_detour)
     s = solve(method.algorithm1, model, path0, c, mode="staged", sizes=sizes)
+    if method.polish_iter > 0:
+        s = kkt_polish(method, model, s, c, batched=True, sizes=sizes)
     return jax.vmap(method.algorithm1.finish, in_axes=(None, 0, 0))(model, s, c)
 
 

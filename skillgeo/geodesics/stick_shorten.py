@@ -57,6 +57,7 @@ import jax.numpy as jnp
 from skillgeo.geodesics.anchor import (
     AnchorField, anchor_field, anchor_residual, manifold_tolerance, off_manifold, sample_sq_distances,
 )
+from skillgeo.geodesics.optimality import first_order_optimality
 from skillgeo.geodesics.path import (
     clip_moves,
     err_manifold,
@@ -116,19 +117,6 @@ class GeodesicResult:
     err_manifold: jax.Array
     off_manifold: jax.Array
     optimality: jax.Array
-
-
-def first_order_optimality(path: jax.Array, Q: jax.Array) -> jax.Array:
-    """[] first-order optimality of path [n, D] (frames Q [n, D, d]): the largest point move of a full
-    Sobolev length step, max_i ||P_i ((2L)^{-1} P g)_i|| / L with g_i = 2 (2 q_i - q_{i-1} - q_{i+1})
-    the gradient of err_length: the distance to the discrete geodesic in the H^1 sense, relative to
-    the path length (its length excess is of order its square).  Zero at a discrete geodesic; unlike a
-    per-point turning angle it weighs a slow bend of the whole path, which costs length, above a
-    sub-spacing zig-zag, which hardly does."""
-    n = path.shape[0]
-    L = jnp.maximum(path_length(path), jnp.finfo(path.dtype).tiny)
-    g = tangential(Q[1:-1], 2.0 * (2.0 * path[1:-1] - path[:-2] - path[2:]))
-    return jnp.max(safe_norm(tangential(Q[1:-1], inv_laplacian(n, path.dtype) @ g))) / L
 
 
 REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path is at rest

@@ -49,7 +49,10 @@ import jax.numpy as jnp
 from skillgeo.geodesics.algorithm1 import curvature, mean_curvature
 from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_step, manifold_tolerance
 from skillgeo.geodesics.driver import solve
-from skillgeo.geodesics.path import clip_moves, frames, inv_laplacian, path_length, resample, stick_step, tangential
+from skillgeo.geodesics.optimality import kkt_optimality
+from skillgeo.geodesics.path import (
+    clip_moves, frames, inv_laplacian, path_frames, path_length, resample, stick_step, tangential,
+)
 from skillgeo.geodesics.stick_shorten import path_certificates
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
@@ -57,6 +60,7 @@ from skillgeo.status import Status
 __all__ = ["TaskSpaceConstrained", "TaskPathResult", "task_space_path", "constraint_values", "with_midpoints", "MIN_SCALE"]
 
 MIN_SCALE = 1e-3  # the tangential steps shrunk below this factor: the feasible path is at rest
+OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (TaskSpaceConstrained.optimality_tol)
 
 
 class TaskPathState(NamedTuple):
@@ -70,7 +74,7 @@ class TaskPathState(NamedTuple):
 
 @partial(jax.tree_util.register_dataclass,
          data_fields=["path", "length", "converged", "iterations", "status", "min_constraint", "constraint_min",
-                      "err_manifold", "off_manifold"], meta_fields=[])
+                      "err_manifold", "off_manifold", "optimality"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class TaskPathResult:
     """path [n, D]; length []; converged [] (status == SUCCESS); iterations []; status [] int32
@@ -89,6 +93,7 @@ class TaskPathResult:
     constraint_min: jax.Array
     err_manifold: jax.Array
     off_manifold: jax.Array
+    optimality: jax.Array
 
 
 def constraint_values(constraint: Callable, path: jax.Array, data: Any) -> jax.Array:
@@ -103,7 +108,7 @@ def with_midpoints(path: jax.Array) -> jax.Array:
 
 @partial(jax.tree_util.register_dataclass,
          data_fields=["skin", "gamma", "gamma_smooth", "eta_length", "eta_stick", "eta_anchor", "damping", "tol",
-                      "manifold_tol", "anchor"],
+                      "manifold_tol", "optimality_tol", "anchor"],
          meta_fields=["constraint", "max_iter", "respace"])
 @dataclasses.dataclass(frozen=True)
 class TaskSpaceConstrained:
@@ -126,6 +131,7 @@ class TaskSpaceConstrained:
     damping: jax.Array | float = 1e-6
     tol: jax.Array | float = 1e-4
     manifold_tol: jax.Array | float = 0.0
+    optimality_tol: jax.Array | float = OPTIMALITY_TOL
     anchor: AnchorField | None = None
     max_iter: int = 400
     respace: int = 2
@@ -133,30 +139,35 @@ class TaskSpaceConstrained:
     def anchored(self, model: TangentModel) -> "TaskSpaceConstrained":
         return self if self.anchor is not None else dataclasses.replace(self, anchor=anchor_field(model))
 
-    def push(self, p: jax.Array, Q: jax.Array, data) -> tuple[jax.Array, jax.Array]:
-        """(moves [n-2, D] of the interior points toward h >= skin, G [n-2, d, d] = A^T W A over the
-        rows within 2 skin: the held directions of each point, `slide` removes them from a move).
-
-        Each interior point answers for its own constraints and for those of the two segment
-        midpoints beside it (Jacobian halved: moving p_i alone moves a midpoint by half as much).
-        With points alone, the discrete optimum straddles a thin obstacle with one long chord."""
+    def rows(self, p: jax.Array, Q: jax.Array, data) -> tuple[jax.Array, jax.Array]:
+        """(H [n-2, 3K], A [n-2, 3K, d]): the constraint rows that each interior point of p [n, D]
+        answers for, its own and those of the two segment midpoints beside it (Jacobian halved:
+        moving p_i alone moves a midpoint by half as much), and their gradients in the point's
+        tangent coordinates (frames Q [n, D, d]).  With points alone, the discrete optimum
+        straddles a thin obstacle with one long chord."""
         n = p.shape[0]
         pts = jnp.concatenate([p[1:-1], 0.5 * (p[1:] + p[:-1])])
         h, J = jax.vmap(lambda q: (self.constraint(q, data), jax.jacfwd(self.constraint)(q, data)))(pts)
         hp, hm, Jp, Jm = h[: n - 2], h[n - 2:], J[: n - 2], J[n - 2:]
         H = jnp.concatenate([hp, hm[:-1], hm[1:]], axis=1)  # [n-2, 3K] own, left and right midpoint rows
         JJ = jnp.concatenate([Jp, 0.5 * Jm[:-1], 0.5 * Jm[1:]], axis=1)  # [n-2, 3K, D]
+        return H, JJ @ Q[1:-1]
 
-        def one(hi, Ji, Qi):
+    def push(self, p: jax.Array, Q: jax.Array, data) -> tuple[jax.Array, jax.Array]:
+        """(moves [n-2, D] of the interior points toward h >= skin, G [n-2, d, d] = A^T W A over the
+        rows within 2 skin: the held directions of each point, `slide` removes them from a move),
+        over the point's `rows`."""
+        H, AA = self.rows(p, Q, data)
+
+        def one(hi, A, Qi):
             act = hi < self.skin
-            A = Ji @ Qi  # [3K, d]
             eye = self.damping * jnp.eye(Qi.shape[1], dtype=Qi.dtype)
             Aa = A * act[:, None]
             t = jnp.linalg.solve(Aa.T @ Aa + eye, Aa.T @ jnp.where(act, self.skin - hi, 0.0))
             Ah = A * (hi < 2.0 * self.skin)[:, None]
             return Qi @ t, Ah.T @ Ah
 
-        return jax.vmap(one)(H, JJ, Q[1:-1])
+        return jax.vmap(one)(H, AA, Q[1:-1])
 
     def slide(self, Q: jax.Array, G: jax.Array, v: jax.Array) -> jax.Array:
         """v [n-2, D] (gradients at the interior points, tangent) without its part along the held
@@ -168,6 +179,12 @@ class TaskSpaceConstrained:
             return Qi @ (t - jnp.linalg.solve(Gi + eye, Gi @ t))
 
         return jax.vmap(one)(Q, G, v)
+
+    def optimality(self, p: jax.Array, Q: jax.Array, data) -> jax.Array:
+        """[] `kkt_optimality` of path p [n, D] (frames Q [n, D, d]) over its `rows`, the rows within
+        2 skin epsilon-active (the band in which the shorten step slides along a constraint)."""
+        H, A = self.rows(p, Q, data)
+        return kkt_optimality(p, Q, H, A, 3.0 * self.skin)
 
     def init(self, model, path0, data) -> TaskPathState:
         h = constraint_values(self.constraint, path0[1:-1], data)
@@ -211,14 +228,17 @@ class TaskSpaceConstrained:
         h = constraint_values(self.constraint, with_midpoints(p), data)
         per = jnp.min(h, axis=0)
         worst = jnp.min(per)
-        err, off, _ = path_certificates(model, self.anchor, p)
+        Q, Qm = path_frames(model, p)
+        err, off, _ = path_certificates(model, self.anchor, p, Q, Qm)
+        opt = self.optimality(p, Q, data)
         tol_m = manifold_tolerance(self.manifold_tol, self.anchor)
-        status = jnp.where((s.change <= self.tol) | (s.scale <= MIN_SCALE), Status.SUCCESS, Status.MAX_ITER)
+        rest = (s.change <= self.tol) | (s.scale <= MIN_SCALE)
+        status = jnp.where(rest, jnp.where(opt <= self.optimality_tol, Status.SUCCESS, Status.STALLED), Status.MAX_ITER)
         status = jnp.where(off > tol_m, Status.OFF_MANIFOLD, status)
         status = jnp.where(worst < 0, Status.CONSTRAINT_VIOLATED, status)
         finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(worst) & jnp.isfinite(off)
         status = jnp.where(finite, status, Status.NON_FINITE).astype(jnp.int32)
-        return TaskPathResult(p, path_length(p), status == Status.SUCCESS, s.it, status, worst, per, err, off)
+        return TaskPathResult(p, path_length(p), status == Status.SUCCESS, s.it, status, worst, per, err, off, opt)
 
 
 def task_space_path(model: TangentModel, path0: jax.Array, solver: TaskSpaceConstrained, data) -> TaskPathResult:
