@@ -23,9 +23,15 @@ Starting from a path q (n points, rest spacing ell), each iteration does, for th
 
 Feasibility safeguard (ours): once the path clears every obstacle point, an iteration that
 re-enters the clearance is rejected and the step sizes halve (accepted iterations grow them back);
-below a factor `MIN_SCALE` the path is at rest against the obstacles and counts as converged, as
-does a clear path whose length changed by <= `STALL_TOL` (relative) in `STALL_ITERS` iterations in
-a row (near the obstacles the forces and the safeguard can cycle forever).
+below a factor `MIN_SCALE` the path is at rest against the obstacles, as is a clear path whose length
+changed by <= `STALL_TOL` (relative) in `STALL_ITERS` iterations in a row (near the obstacles the
+forces and the safeguard can cycle forever).  At rest is not converged: `finish` claims SUCCESS only
+when the rest point is first-order optimal for the length under the point clearances (`optimality`,
+`kkt_optimality` <= optimality_tol), else STALLED.  The spring + repulsion + smoothing fixed points are
+not length-optimal by construction (bench_core's 128 pairs: the 72 detours rest at 0.01-0.25, median
+0.11), hence `skillgeo.geodesics.constrained.kkt_polish` before `finish`.  `OPTIMALITY_TOL` is
+`TaskSpaceConstrained`'s (the polish's certificate; the same measure and scale); the geodesics kept
+as they are (no obstacle in range) measure 0.002-0.037 there.
 
 Cost per iteration: 3 frame evaluations at n points (+ n - 1 midpoints for the stick step), an
 [n, m] point-obstacle distance matrix and one anchor evaluation at the n - 2 interior points
@@ -106,14 +112,15 @@ class Algorithm1State(NamedTuple):
 class ConstrainedResult:
     """path [n, D]; length []; converged [] (stopping rule met); iterations [];
     status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping rule held with the path
-    clear, finite, within manifold_tol of the data and both endpoints inside the data's support;
-    ENDPOINT_IN_CLEARANCE, OUTSIDE_SUPPORT, OFF_MANIFOLD, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
+    clear, first-order optimal (optimality <= optimality_tol), finite, within manifold_tol of the data
+    and both endpoints inside the data's support; STALLED (at rest, not optimal), ENDPOINT_IN_CLEARANCE, OUTSIDE_SUPPORT, OFF_MANIFOLD, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
     unconstrained geodesic (to moves <= 1e-4 of its length; its length within ~1e-4 of the fully
     converged one); max_curvature [] max ||C_i||; err_manifold [];
     detour [] the start was the graph detour (the geodesic came within the force range);
-    off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`)."""
+    off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`);
+    optimality [] `kkt_optimality` under the point clearances (`Algorithm1.optimality`)."""
 
     path: jax.Array
     length: jax.Array
@@ -183,9 +190,9 @@ def forces(path, obstacles, mask, ell, r_inf):
 @dataclasses.dataclass(frozen=True)
 class Algorithm1:
     """Algorithm 1 iterations (module docstring).  gamma, gamma_smooth, eta_stick: step sizes of
-    the force, curvature and stick updates; tol: converged when clear and the largest point move
+    the force, curvature and stick updates; tol: at rest when clear and the largest point move
     <= tol * ell; eta_anchor: the step onto the data after the stick step (issue 16; 0: the
-    paper's loop); manifold_tol; anchor (traced).  max_iter, smoothing, stick, precondition,
+    paper's loop); manifold_tol; optimality_tol (the largest `optimality` of a SUCCESS); anchor (traced).  max_iter, smoothing, stick, precondition,
     static.
     y0 of `init`: the start path [n, D]; consts: an `PathConstraints`."""
 

@@ -16,7 +16,15 @@
    requested tolerance;
 3. Algorithm 1 (`skillgeo.geodesics.algorithm1`) from that start, with its feasibility safeguard;
    a geodesic that already keeps r_inf feels no force and is returned as it is;
-4. `Algorithm1.finish`: the result with its certificate (min_clearance, constraint_ok).
+4. `kkt_polish`: a path that Algorithm 1 moved and left at rest gets up to `polish_iter` iterations of
+   `TaskSpaceConstrained` on the point clearances (kept when clear, on the manifold and not longer);
+5. `Algorithm1.finish`: the result with its certificate (min_clearance, constraint_ok, optimality:
+   SUCCESS only at first-order optimality, else STALLED at rest).
+
+Phase 4, measured on bench_core's 128 pairs (n_points 20, float32, CPU): without it 33 SUCCESS and 59
+STALLED (Algorithm 1's rest points are not length-optimal), with it 67 SUCCESS and 27 STALLED; it
+shortens 60 paths (median 6.5%, at most 28%) and takes the median iterations 7 -> 20.5.
+(`differentiable=True` skips it: the gradient is Algorithm 1's.)
 
 Measured on the arm experiment (20 random cases): Algorithm 1 alone cleared 17/20 and ran to its
 iteration cap, with the detour start and the safeguard 20/20 in ~25 iterations.  The thin skin lets

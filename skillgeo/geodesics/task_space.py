@@ -29,8 +29,16 @@ It stops once every constraint holds at every point (h >= -skin / 2) and an iter
 length by less than `tol` (relative) or the tangential steps have shrunk below `MIN_SCALE` (an
 iteration that lengthens a feasible path halves them, an accepted one grows them by 1.2: near
 active constraints the push and the tangential steps can otherwise cycle), or at max_iter.  `finish` certifies the result: SUCCESS only
-with min h >= 0 at every point and segment midpoint (`min_constraint`), off_manifold <= manifold_tol and finite values;
-else CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER (feasible but still moving) or NON_FINITE.
+at rest with first-order optimality (`optimality`: `kkt_optimality` over the rows of `rows`, those within 3 skin
+epsilon-active, <= optimality_tol), min h >= 0 at every point and segment midpoint (`min_constraint`), off_manifold <=
+manifold_tol and finite values; else STALLED (at rest, not optimal: e.g. the safeguard shrank the steps to nothing),
+CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER (feasible but still moving) or NON_FINITE.
+
+The band and the tolerance (`OPTIMALITY_TOL`), measured on the sphere around a cap (tests/test_task_space.py, radii
+0.3 and 0.5, three bent starts): the push holds rows at skin and the slides act within 2 skin *before* the last push,
+which leaves held points up to ~2.1 skin off their constraint (band 2 skin: 0.10 on one such rest point, 3 skin: 0.02).
+The default rest points measure 1.3e-2 to 2.1e-2 at lengths within the analytic references at r and r + 2 skin;
+paths left 1.6% too long by tiny shorten steps 8.8e-2, forced stalls of one round 0.27 to 0.65.
 
 Cost per iteration: 2n - 3 constraint Jacobians (jacfwd, K x D, at the interior points and the
 midpoints; the slides use the last push's) and 3 frame evaluations at n - 2 points,
@@ -78,11 +86,12 @@ class TaskPathState(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class TaskPathResult:
     """path [n, D]; length []; converged [] (status == SUCCESS); iterations []; status [] int32
-    (`skillgeo.Status`: SUCCESS, CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER, NON_FINITE);
+    (`skillgeo.Status`: SUCCESS, STALLED, CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER, NON_FINITE);
     min_constraint [] min over the points, the segment midpoints and the constraints of h (>= 0:
     feasible; the clearance certificate in the constraint's units); constraint_min [K] per
     constraint, min over points and midpoints;
-    err_manifold []; off_manifold [] max |r| over points and midpoints (the data anchor)."""
+    err_manifold []; off_manifold [] max |r| over points and midpoints (the data anchor);
+    optimality [] `kkt_optimality` (`TaskSpaceConstrained.optimality`: SUCCESS needs <= optimality_tol)."""
 
     path: jax.Array
     length: jax.Array
@@ -118,7 +127,7 @@ class TaskSpaceConstrained:
     consts of `init` / `step`: its data (obstacles, margins, the robot's kinematics), a pytree.
     Traced: skin (target margin of the push), gamma, gamma_smooth, eta_length, eta_stick, eta_anchor,
     damping (mu of the push), tol (relative length change at rest), manifold_tol (<= 0: the default),
-    anchor (`anchored`).  y0 of `init`: the initial path [n, D] (endpoints kept).  Static: max_iter
+    optimality_tol (the largest `optimality` of a SUCCESS), anchor (`anchored`).  y0 of `init`: the initial path [n, D] (endpoints kept).  Static: max_iter
     (per round), respace (`task_space_path`'s re-spacing rounds)."""
 
     constraint: Callable
@@ -182,7 +191,8 @@ class TaskSpaceConstrained:
 
     def optimality(self, p: jax.Array, Q: jax.Array, data) -> jax.Array:
         """[] `kkt_optimality` of path p [n, D] (frames Q [n, D, d]) over its `rows`, the rows within
-        2 skin epsilon-active (the band in which the shorten step slides along a constraint)."""
+        3 skin epsilon-active (the shorten step slides within 2 skin as measured before the last push,
+        which moves held points a little further out: module docstring)."""
         H, A = self.rows(p, Q, data)
         return kkt_optimality(p, Q, H, A, 3.0 * self.skin)
 

@@ -383,7 +383,10 @@ def _certify(model, robot, req, data, layout, task_fn, geo, ref, path, way, time
         "segment_geodesic_status": [Status(int(s)).name.lower() for s in np.asarray(geo.status)],
         "segment_status": [Status(int(s)).name.lower() for s in np.asarray(ref.status)],
         "segment_iterations": np.asarray(ref.iterations).tolist(),
+        "segment_optimality": np.asarray(ref.optimality).tolist(),
     }
+    # the first uncertified segment's status (STALLED: at rest short of first-order optimality)
+    unsure = [Status(int(s)) for s in np.asarray(ref.status) if int(s) != Status.SUCCESS]
     checks = [
         (sp.size == 0 or sp.min() >= 0, Status.CONSTRAINT_VIOLATED, "the timed trajectory comes closer than the margin to a sphere"),
         (bx.size == 0 or bx.min() >= 0, Status.CONSTRAINT_VIOLATED, "the timed trajectory comes closer than the margin to a box"),
@@ -394,7 +397,7 @@ def _certify(model, robot, req, data, layout, task_fn, geo, ref, path, way, time
         (all(e <= req.reach_tol for e in via_err) and via_t == sorted(via_t), Status.CONSTRAINT_VIOLATED,
          "a via point is missed or passed out of order"),
         (off_path <= tol, Status.OFF_MANIFOLD, f"the path leaves the skill: off_manifold {off_path:.3g} > {tol:.3g}"),
-        (all(int(s) == Status.SUCCESS for s in np.asarray(ref.status)), Status.MAX_ITER,
+        (not unsure, unsure[0] if unsure else Status.MAX_ITER,
          "the constrained path did not converge: " + ", ".join(cert["segment_status"])),
     ]
     for ok, status, reason in checks:
