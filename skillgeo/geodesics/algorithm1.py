@@ -23,9 +23,15 @@ Starting from a path q (n points, rest spacing ell), each iteration does, for th
 
 Feasibility safeguard (ours): once the path clears every obstacle point, an iteration that
 re-enters the clearance is rejected and the step sizes halve (accepted iterations grow them back);
-below a factor `MIN_SCALE` the path is at rest against the obstacles and counts as converged, as
-does a clear path whose length changed by <= `STALL_TOL` (relative) in `STALL_ITERS` iterations in
-a row (near the obstacles the forces and the safeguard can cycle forever).
+below a factor `MIN_SCALE` the path is at rest against the obstacles, as is a clear path whose length
+changed by <= `STALL_TOL` (relative) in `STALL_ITERS` iterations in a row (near the obstacles the
+forces and the safeguard can cycle forever).  At rest is not converged: `finish` claims SUCCESS only
+when the rest point is first-order optimal for the length under the point clearances (`optimality`,
+`kkt_optimality` <= optimality_tol), else STALLED.  The spring + repulsion + smoothing fixed points are
+not length-optimal by construction (bench_core's 128 pairs: the 72 detours rest at 0.01-0.25, median
+0.11), hence `skillgeo.geodesics.constrained.kkt_polish` before `finish`.  `OPTIMALITY_TOL` is
+`TaskSpaceConstrained`'s (the polish's certificate; the same measure and scale); the geodesics kept
+as they are (no obstacle in range) measure 0.002-0.037 there.
 
 Cost per iteration: 3 frame evaluations at n points (+ n - 1 midpoints for the stick step), an
 [n, m] point-obstacle distance matrix and one anchor evaluation at the n - 2 interior points
@@ -44,6 +50,7 @@ import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import AnchorField, anchor_step, manifold_tolerance, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
+from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
     clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
 )
@@ -58,6 +65,7 @@ MIN_SCALE = 1e-3  # the safeguard gives up shrinking the steps below this factor
 # in a row is at rest: the forces and the safeguard can cycle with moves above tol forever
 STALL_TOL = 1e-4
 STALL_ITERS = 3
+OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (Algorithm1.optimality_tol)
 
 
 class PathConstraints(NamedTuple):
@@ -96,7 +104,7 @@ class Algorithm1State(NamedTuple):
     data_fields=[
         "path", "length", "converged", "iterations", "status", "min_clearance",
         "constraint_ok", "clearance_radius", "geodesic_length", "max_curvature", "err_manifold", "detour",
-        "off_manifold",
+        "off_manifold", "optimality",
     ],
     meta_fields=[],
 )
@@ -104,14 +112,15 @@ class Algorithm1State(NamedTuple):
 class ConstrainedResult:
     """path [n, D]; length []; converged [] (stopping rule met); iterations [];
     status [] int32 (`skillgeo.Status`: SUCCESS only when the stopping rule held with the path
-    clear, finite, within manifold_tol of the data and both endpoints inside the data's support;
-    ENDPOINT_IN_CLEARANCE, OUTSIDE_SUPPORT, OFF_MANIFOLD, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
+    clear, first-order optimal (optimality <= optimality_tol), finite, within manifold_tol of the data
+    and both endpoints inside the data's support; STALLED (at rest, not optimal), ENDPOINT_IN_CLEARANCE, OUTSIDE_SUPPORT, OFF_MANIFOLD, MAX_ITER, NON_FINITE); converged [] status == SUCCESS; min_clearance [] smallest distance from the path's
     segments to a valid obstacle point; constraint_ok [] min_clearance >= the
     clearance radius; clearance_radius []; geodesic_length [] of the
     unconstrained geodesic (to moves <= 1e-4 of its length; its length within ~1e-4 of the fully
     converged one); max_curvature [] max ||C_i||; err_manifold [];
     detour [] the start was the graph detour (the geodesic came within the force range);
-    off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`)."""
+    off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`);
+    optimality [] `kkt_optimality` under the point clearances (`Algorithm1.optimality`)."""
 
     path: jax.Array
     length: jax.Array
@@ -126,6 +135,7 @@ class ConstrainedResult:
     err_manifold: jax.Array
     detour: jax.Array
     off_manifold: jax.Array
+    optimality: jax.Array
 
 
 def clearance(path, obstacles, mask) -> jax.Array:
@@ -174,15 +184,15 @@ def forces(path, obstacles, mask, ell, r_inf):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "anchor"],
+    data_fields=["gamma", "gamma_smooth", "eta_stick", "tol", "eta_anchor", "manifold_tol", "optimality_tol", "anchor"],
     meta_fields=["max_iter", "smoothing", "stick", "precondition"],
 )
 @dataclasses.dataclass(frozen=True)
 class Algorithm1:
     """Algorithm 1 iterations (module docstring).  gamma, gamma_smooth, eta_stick: step sizes of
-    the force, curvature and stick updates; tol: converged when clear and the largest point move
+    the force, curvature and stick updates; tol: at rest when clear and the largest point move
     <= tol * ell; eta_anchor: the step onto the data after the stick step (issue 16; 0: the
-    paper's loop); manifold_tol; anchor (traced).  max_iter, smoothing, stick, precondition,
+    paper's loop); manifold_tol; optimality_tol (the largest `optimality` of a SUCCESS); anchor (traced).  max_iter, smoothing, stick, precondition,
     static.
     y0 of `init`: the start path [n, D]; consts: an `PathConstraints`."""
 
@@ -196,11 +206,22 @@ class Algorithm1:
     precondition: bool = False
     eta_anchor: jax.Array | float = 1.0
     manifold_tol: jax.Array | float = 0.0
+    optimality_tol: jax.Array | float = OPTIMALITY_TOL
     anchor: AnchorField | None = None  # the model's `anchor_field` (set by ConstrainedGeodesic.anchored)
 
     def manifold_tolerance(self) -> jax.Array:
         """[] the largest off_manifold of a successful path (<= 0: `anchor.default_manifold_tol`)."""
         return manifold_tolerance(self.manifold_tol, self.anchor)
+
+    def optimality(self, path: jax.Array, Q: jax.Array, c: PathConstraints) -> jax.Array:
+        """[] `kkt_optimality` of path [n, D] (frames Q [n, D, d]) under the point clearances
+        h_k(q_i) = ||q_i - o_k|| - clear_r of the valid obstacle points (gradient (q_i - o_k) / ||q_i - o_k||),
+        epsilon-active within the force range (h < r_inf - clear_r: where the obstacles push)."""
+        diff = path[1:-1, None, :] - c.obstacles[None, :, :]  # [n-2, m, D]
+        d = safe_norm(diff)
+        h = jnp.where(c.mask[None, :], d - c.clear_r, jnp.inf)
+        u = diff / jnp.maximum(d, jnp.finfo(path.dtype).tiny)[..., None]
+        return kkt_optimality(path, Q, h, jnp.einsum("kmD,kDd->kmd", u, Q[1:-1]), c.r_inf - c.clear_r)
 
     def init(self, model: TangentModel, path0: jax.Array, c: PathConstraints) -> Algorithm1State:
         dt = path0.dtype
@@ -256,7 +277,9 @@ class Algorithm1:
         pts = jnp.concatenate([s.path, 0.5 * (s.path[1:] + s.path[:-1])])
         off = off_manifold(model, self.anchor, pts, jnp.concatenate([Q, Qm]))
         finite = jnp.all(jnp.isfinite(s.path)) & jnp.isfinite(err) & jnp.isfinite(cl)
-        status = jnp.where(s.converged, Status.SUCCESS, Status.MAX_ITER)
+        opt = self.optimality(s.path, Q, c)
+        status = jnp.where(s.converged, jnp.where(opt <= self.optimality_tol, Status.SUCCESS, Status.STALLED),
+                           Status.MAX_ITER)
         status = jnp.where(off > self.manifold_tolerance(), Status.OFF_MANIFOLD, status)
         status = jnp.where(c.infeasible, Status.ENDPOINT_IN_CLEARANCE, status)
         status = jnp.where(c.outside, Status.OUTSIDE_SUPPORT, status)
@@ -275,4 +298,5 @@ class Algorithm1:
             err_manifold=err,
             detour=c.detour,
             off_manifold=off,
+            optimality=opt,
         )
