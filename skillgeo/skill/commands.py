@@ -172,6 +172,9 @@ def plan_main(args: argparse.Namespace) -> int:
     print(f"skillgeo plan: success, {c['n_points']} points, length {c['length']:.4g}, {c['duration_s']:.3f} s; "
           f"off_manifold {c['off_manifold']:.2g} (tol {c['manifold_tol']:.2g}); clearance spheres {c['sphere_clearance']}, "
           f"boxes {c['box_clearance']}, self {c['self_clearance']}")
+    if not c.get("optimal", True):
+        opt = ", ".join(f"{o:.2g}" for o in c.get("segment_optimality", []))
+        print(f"  note: feasible but not certified shortest: segments {', '.join(c['segment_status'])} (optimality {opt})")
     print("  wrote " + ", ".join(files.values()))
     return 0
 

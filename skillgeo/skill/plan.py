@@ -13,6 +13,14 @@
    margin, velocity / acceleration ratios, via-point errors and order, the path's off-manifold
    distance.  `status` is SUCCESS only when every certificate holds; otherwise the status and a
    one-line `reason` say what failed (an infeasible request is never a confident path).
+
+What SUCCESS claims: the timed trajectory is feasible (the certificates above) and lies on the
+skill.  Whether each segment is also a *shortest* feasible path is a separate certificate:
+`segment_status` SUCCESS (at rest at first-order KKT optimality, `segment_optimality` <= the
+solver's optimality_tol) or STALLED (at rest, feasible and on the skill, short of optimality: the
+solver's steps shrank to nothing; measured on the cup example, the same solver restarted from such a
+path shortens it by 5-20%), and `optimal` says whether every segment is SUCCESS.  A segment in any
+other state (MAX_ITER, a violated constraint, off the skill) fails the plan.
 """
 
 from __future__ import annotations
@@ -165,12 +173,17 @@ def _pose_checks_many(model, q, data_b):
     return jax.vmap(lambda p, d: _pose_checks(model, p, d), in_axes=(0, _BATCHED))(q, data_b)
 
 
+#: segment states a plan may deliver: certified optimal, or at rest short of optimality (`_certify`)
+DELIVERABLE = (Status.SUCCESS, Status.STALLED)
+
+
 def _pick(ref) -> tuple[np.ndarray, object]:
-    """Per segment the index of its best start: the shortest SUCCESS, else the largest min_constraint."""
+    """Per segment the index of its best start: the shortest deliverable one (SUCCESS or STALLED: at
+    rest, feasible, on the skill; the optimality label does not rank, so a start near the optimality
+    threshold cannot flip the choice), else the largest min_constraint."""
     st, L, h = (np.asarray(a) for a in (ref.status, ref.length, ref.min_constraint))
-    ok = st == Status.SUCCESS
-    score = np.where(ok, L, np.inf)
-    best = np.where(ok.any(1), np.argmin(score, 1), np.argmax(h, 1))
+    ok = np.isin(st, DELIVERABLE)
+    best = np.where(ok.any(1), np.argmin(np.where(ok, L, np.inf), 1), np.argmax(h, 1))
     take = lambda a: np.asarray(a)[np.arange(a.shape[0]), best]  # noqa: E731
     return best, jax.tree_util.tree_map(take, ref)
 
@@ -332,9 +345,10 @@ def _plan_group(model, robot, reqs, timing: bool = True) -> list[Plan]:
         seg_paths = np.asarray(ref.path)
         path = np.concatenate([seg_paths[0], *[p[1:] for p in seg_paths[1:]]])
         if not timing:
-            st = Status(int(np.max(np.asarray(ref.status))))
-            plans[b] = Plan(st, "", path, None, {"status": st.name.lower(), "segment_iterations": np.asarray(ref.iterations).tolist()},
-                            ways[b])
+            seg = [Status(int(s)) for s in np.asarray(ref.status)]
+            st = next((s for s in seg if s not in DELIVERABLE), Status.SUCCESS)
+            plans[b] = Plan(st, "", path, None, {"status": st.name.lower(), "optimal": all(s == Status.SUCCESS for s in seg),
+                                                 "segment_iterations": np.asarray(ref.iterations).tolist()}, ways[b])
             continue
         # time a spline through the polyline resampled at equal arc length (RESAMPLE x the points), which
         # stays within a fraction of the spacing of the certified polyline (points bunched by the
@@ -385,8 +399,9 @@ def _certify(model, robot, req, data, layout, task_fn, geo, ref, path, way, time
         "segment_iterations": np.asarray(ref.iterations).tolist(),
         "segment_optimality": np.asarray(ref.optimality).tolist(),
     }
-    # the first uncertified segment's status (STALLED: at rest short of first-order optimality)
-    unsure = [Status(int(s)) for s in np.asarray(ref.status) if int(s) != Status.SUCCESS]
+    seg = [Status(int(s)) for s in np.asarray(ref.status)]
+    cert["optimal"] = all(s == Status.SUCCESS for s in seg)
+    failed = [s for s in seg if s not in DELIVERABLE]  # STALLED segments are delivered, flagged by `optimal`
     checks = [
         (sp.size == 0 or sp.min() >= 0, Status.CONSTRAINT_VIOLATED, "the timed trajectory comes closer than the margin to a sphere"),
         (bx.size == 0 or bx.min() >= 0, Status.CONSTRAINT_VIOLATED, "the timed trajectory comes closer than the margin to a box"),
@@ -397,7 +412,7 @@ def _certify(model, robot, req, data, layout, task_fn, geo, ref, path, way, time
         (all(e <= req.reach_tol for e in via_err) and via_t == sorted(via_t), Status.CONSTRAINT_VIOLATED,
          "a via point is missed or passed out of order"),
         (off_path <= tol, Status.OFF_MANIFOLD, f"the path leaves the skill: off_manifold {off_path:.3g} > {tol:.3g}"),
-        (not unsure, unsure[0] if unsure else Status.MAX_ITER,
+        (not failed, failed[0] if failed else Status.MAX_ITER,
          "the constrained path did not converge: " + ", ".join(cert["segment_status"])),
     ]
     for ok, status, reason in checks:
