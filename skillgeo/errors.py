@@ -13,7 +13,8 @@ from __future__ import annotations
 import signal
 from pathlib import Path
 
-__all__ = ["UserError", "Terminated", "note_log_folder", "log_folder", "one_line"]
+__all__ = ["UserError", "Terminated", "terminate", "raise_if_terminated", "clear_terminated", "note_log_folder",
+           "log_folder", "one_line"]
 
 _ATTR = "skillgeo_log_folder"
 
@@ -30,6 +31,27 @@ class Terminated(KeyboardInterrupt):
     def __init__(self, signum: int = signal.SIGTERM):
         super().__init__(f"terminated by {signal.Signals(signum).name}")
         self.signum = int(signum)
+
+
+# signals whose `Terminated` was raised; Python only prints an exception raised inside a gc callback
+# or a __del__, so a run also checks this record between its stages (`raise_if_terminated`)
+_PENDING: list[int] = []
+
+
+def terminate(signum: int) -> None:
+    """The SIGTERM handler's body: record the signal, then raise `Terminated` where the main thread runs."""
+    _PENDING.append(int(signum))
+    raise Terminated(signum)
+
+
+def raise_if_terminated() -> None:
+    """Raise `Terminated` again if a signal arrived whose exception was swallowed."""
+    if _PENDING:
+        raise Terminated(_PENDING[-1])
+
+
+def clear_terminated() -> None:
+    _PENDING.clear()
 
 
 def note_log_folder(exc: BaseException, folder: Path) -> None:

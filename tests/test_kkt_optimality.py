@@ -183,7 +183,9 @@ def test_task_space_success_is_optimal_and_a_forced_stall_is_stalled(cap_model, 
     np.testing.assert_allclose(float(batch.optimality[0]), float(one.optimality), rtol=1e-5)
 
 
-def test_algorithm1_rest_without_optimality_is_stalled(cap_model):
+# the polish variant compiles the staged batch with phase 4 as well (about 30 s on 2 cores): slow
+@pytest.mark.parametrize("polish", [0, pytest.param(100, marks=pytest.mark.slow)])
+def test_algorithm1_rest_without_optimality_is_stalled(cap_model, polish):
     """Algorithm 1 with its step sizes near 0 rests (the length stall rule) where its start put it: the
     graph detour, held at the force range.  Without the polish phase that is STALLED, single and
     batched; with it, the result is certified by the same measure (SUCCESS only at optimality)."""
@@ -198,18 +200,17 @@ def test_algorithm1_rest_without_optimality_is_stalled(cap_model):
     obs = jnp.asarray(dense[np.linalg.norm(dense - c, axis=1) < 0.15][:300])
     mask = jnp.ones(len(obs), bool)
     frozen = Algorithm1(gamma=1e-6, gamma_smooth=1e-6, eta_stick=1e-6, eta_anchor=1e-6)
-    for polish in (0, 100):
-        method = ConstrainedGeodesic(algorithm1=frozen, n_points=24, polish_iter=polish)
-        one = jax.jit(lambda *a: constrained_path(cap_model, *a, method))(jnp.asarray(qs), jnp.asarray(qe), obs, mask)
-        batch = jax.jit(lambda *a: constrained_paths(cap_model, *a, method))(
-            jnp.asarray([qs, qe]), jnp.asarray([qe, qs]), jnp.stack([obs, obs]), jnp.stack([mask, mask]))
-        for st, opt, conv in [(one.status, one.optimality, one.converged), *zip(batch.status, batch.optimality,
-                                                                                batch.converged)]:
-            assert bool(conv) == (int(st) == sg.Status.SUCCESS)
-            assert int(st) in (sg.Status.SUCCESS, sg.Status.STALLED)
-            assert (int(st) == sg.Status.SUCCESS) == (float(opt) <= float(frozen.optimality_tol))
-        if polish == 0:
-            assert int(one.status) == sg.Status.STALLED and bool(one.detour) and bool(one.constraint_ok)
-            assert np.all(np.asarray(batch.status) == sg.Status.STALLED)
-        else:
-            np.testing.assert_array_equal(np.asarray(batch.status[0]), np.asarray(one.status))
+    method = ConstrainedGeodesic(algorithm1=frozen, n_points=24, polish_iter=polish)
+    one = jax.jit(lambda *a: constrained_path(cap_model, *a, method))(jnp.asarray(qs), jnp.asarray(qe), obs, mask)
+    batch = jax.jit(lambda *a: constrained_paths(cap_model, *a, method))(
+        jnp.asarray([qs, qe]), jnp.asarray([qe, qs]), jnp.stack([obs, obs]), jnp.stack([mask, mask]))
+    for st, opt, conv in [(one.status, one.optimality, one.converged), *zip(batch.status, batch.optimality,
+                                                                            batch.converged)]:
+        assert bool(conv) == (int(st) == sg.Status.SUCCESS)
+        assert int(st) in (sg.Status.SUCCESS, sg.Status.STALLED)
+        assert (int(st) == sg.Status.SUCCESS) == (float(opt) <= float(frozen.optimality_tol))
+    if polish == 0:
+        assert int(one.status) == sg.Status.STALLED and bool(one.detour) and bool(one.constraint_ok)
+        assert np.all(np.asarray(batch.status) == sg.Status.STALLED)
+    else:
+        np.testing.assert_array_equal(np.asarray(batch.status[0]), np.asarray(one.status))

@@ -32,6 +32,7 @@ from typing import Callable, TypeVar
 import jax
 import numpy as np
 
+from skillgeo.errors import raise_if_terminated
 from skillgeo.experiments.progress import bar
 
 __all__ = ["RunContext", "STAGES", "JSON", "ARRAYS", "PICKLE", "to_json", "write_json_atomic", "write_text_atomic"]
@@ -147,6 +148,7 @@ class RunContext:
         if (save is None) != (load is None):
             raise ValueError(f"stage {name}: pass both save and load, or neither (JSON)")
         save, load = (save, load) if save is not None else JSON
+        raise_if_terminated()  # a SIGTERM whose exception was swallowed stops the run here
         root = self.out / STAGES
         folder, marker = root / name, root / f"{name}.done"
         self._reached.append(name)

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import jax
 
-from skillgeo.errors import Terminated, UserError, note_log_folder
+from skillgeo.errors import UserError, clear_terminated, note_log_folder, raise_if_terminated, terminate
 from skillgeo.experiments.config import ExperimentConfig, config_to_dict, parse_config
 from skillgeo.experiments.context import (
     STAGES,
@@ -68,13 +68,16 @@ def sigterm_raises():
         return
 
     def handler(signum, frame):
-        raise Terminated(signum)
+        terminate(signum)
 
+    clear_terminated()
     old = signal.signal(signal.SIGTERM, handler)
     try:
         yield
+        raise_if_terminated()  # a SIGTERM whose exception was swallowed (e.g. inside a gc callback)
     finally:
         signal.signal(signal.SIGTERM, old)
+        clear_terminated()
 
 
 def _logger(name: str, on: bool):
