@@ -104,8 +104,4 @@ def test_new_statuses_single_and_batched(case):
     stalled_b = sg.geodesic(model, A[2:4], B[2:4], tol=1e-1, second_start=False)
     assert int(stalled.status) == Status.STALLED and not bool(stalled.converged)
     assert np.all(np.asarray(stalled_b.status) == Status.STALLED)
-    rescued = sg.geodesic(model, A[2], B[2], max_iter=300, tol=1e-1)
-    rescued_b = sg.geodesic(model, A[2:4], B[2:4], tol=1e-1)
-    assert int(rescued.status) == int(rescued_b.status[0]) and int(rescued.iterations) == int(rescued_b.iterations[0])
-    assert int(rescued.status) in (Status.SUCCESS, Status.STALLED)
-    assert int(rescued.iterations) > int(stalled.iterations)  # the second start ran, and is counted
+    # (single and batched two-start choices agree: tests/test_second_start.py)

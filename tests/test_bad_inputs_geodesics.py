@@ -85,7 +85,7 @@ def test_stalled_safeguard_is_not_max_iter(cap_model, ends):
     a, b = ends
     model = dataclasses.replace(cap_model, support=jnp.asarray(1e-9, cap_model.support.dtype))
     r = sg.geodesic(model, a, b)  # the same program as any single cap geodesic (the model is traced)
-    assert int(r.iterations) < 60 and not bool(r.converged)  # two starts (second_start), each stopped by the safeguard
+    assert int(r.iterations) < 30 and not bool(r.converged)
     assert int(r.status) in (Status.STALLED, Status.OUTSIDE_SUPPORT)
     # the stall itself, endpoints inside: the support test still fails at every interior point
     from skillgeo.geodesics.stick_shorten import path_status

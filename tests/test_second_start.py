@@ -58,7 +58,7 @@ def test_the_graph_start_alone_is_poor(sparse_band):
 
 def test_second_start_reaches_the_geodesic(sparse_band):
     M, model, A, B, true = sparse_band
-    g = sg.geodesic(model, A, B, n_points=30)
+    g = sg.geodesic(model, A, B, n_points=30, second_start=True)
     st, ok, rel, off = _summary(M, g, true)
     print(f"two starts: statuses {np.bincount(st, minlength=len(Status)).tolist()} |rel| median {np.median(rel):.2e} "
           f"max {rel.max():.2e} (successes {rel[ok].max():.2e}); >3%: {(rel > 0.03).sum()}")
@@ -73,13 +73,13 @@ def test_single_and_batched_choose_alike(sparse_band):
     """The single-path kernel (lax.cond) and the batch (gathered chunks) take the same start per path."""
     M, model, A, B, true = sparse_band
     g1 = sg.geodesic(model, A, B, n_points=30, second_start=False)
-    g2 = sg.geodesic(model, A, B, n_points=30)
+    g2 = sg.geodesic(model, A, B, n_points=30, second_start=True)
     rescued = np.flatnonzero((np.asarray(g1.status) != Status.SUCCESS) & (np.asarray(g2.status) == Status.SUCCESS))
     kept = np.flatnonzero(np.asarray(g1.status) == Status.SUCCESS)
     still = np.flatnonzero(np.asarray(g2.status) != Status.SUCCESS)
     assert len(rescued) >= 5
     for i in [*rescued[:3], kept[0], *still[:1]]:
-        s = sg.geodesic(model, A[i], B[i], n_points=30)
+        s = sg.geodesic(model, A[i], B[i], n_points=30, second_start=True)
         assert int(s.status) == int(g2.status[i]) and int(s.iterations) == int(g2.iterations[i])
         np.testing.assert_allclose(float(s.length), float(g2.length[i]), rtol=1e-9)
     # a path that succeeds first is untouched: same iterations as with one start

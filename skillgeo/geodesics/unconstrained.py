@@ -34,7 +34,7 @@ __all__ = ["GeodesicResult", "StickShorten", "geodesic", "geodesic_path", "geode
 
 def geodesic_path(model: TangentModel, q_start: jax.Array, q_end: jax.Array, solver: StickShorten = StickShorten(),
                   *, n_points: int = 32, init: str = "graph", walk_steps: int = 0,
-                  differentiable: bool = False, second_start: bool = True) -> GeodesicResult:
+                  differentiable: bool = False, second_start: bool = False) -> GeodesicResult:
     """One geodesic q_start [D] -> q_end [D] of n_points points (un-jitted kernel; see `geodesic`).
     second_start: a path whose first solve stops short of a geodesic (`needs_second`) is solved
     again from the other start (`second_init`), under `lax.cond` (the other paths pay nothing),
@@ -61,7 +61,7 @@ def geodesic_path(model: TangentModel, q_start: jax.Array, q_end: jax.Array, sol
 
 def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, solver: StickShorten = StickShorten(),
                    *, n_points: int = 32, init: str = "graph", walk_steps: int = 0, differentiable: bool = False,
-                   sizes=None, second_start: bool = True) -> GeodesicResult:
+                   sizes=None, second_start: bool = False) -> GeodesicResult:
     """A batch of geodesics [B, D] -> [B, D] (un-jitted kernel): the per-path loop under
     `staged_while` (stage capacities `sizes`, default per backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`, the second start
@@ -136,7 +136,7 @@ def choose(first: GeodesicResult, second: GeodesicResult, ran: jax.Array) -> Geo
 
 
 @partial(jit, static_argnames=("n_points", "init", "differentiable", "second_start"))
-def _geodesic_jit(model, q_start, q_end, solver, n_points, init, differentiable, second_start=True):
+def _geodesic_jit(model, q_start, q_end, solver, n_points, init, differentiable, second_start=False):
     kernel = geodesic_paths if q_start.ndim == 2 else geodesic_path
     return kernel(model, q_start, q_end, solver, n_points=n_points, init=init, differentiable=differentiable,
                   second_start=second_start)
@@ -154,7 +154,7 @@ def geodesic(
     eta_stick: float = 0.5,
     eta_length: float = 0.5,
     differentiable: bool = False,
-    second_start: bool = True,
+    second_start: bool = False,
 ) -> GeodesicResult:
     """Shortest path on the learnt manifold between two on-manifold poses.
 
@@ -169,7 +169,9 @@ def geodesic(
       differentiable: run a fixed-length scan so `jax.grad` flows through (one start).
       second_start: a path whose first solve fails short of first-order optimality (`needs_second`)
         is solved again from the other start ("walk" after "graph", and back), keeping the certified
-        (then the shorter) result; its iterations count both solves.  The other paths pay nothing.
+        (then the shorter) result; its iterations count both solves.  Opt-in: the other paths pay
+        little at run time (bench_core b64 +6% CPU), but the program compiles the second solve too
+        (cap, 2-core CPU: single 4.1 -> 6.6 s, batch of 16 4.3 -> 10.0 s cold).
 
     Returns:
       `GeodesicResult` (fields batched along a leading axis for batched input).
