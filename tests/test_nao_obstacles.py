@@ -85,6 +85,8 @@ def test_distances_match_mujoco():
             assert abs(true - ref) < 1e-6, (name, o, true, ref)
 
 
+@pytest.mark.slow  # about 2 minutes on 2 cores (task-space solves with the KKT certificate); the default run of
+# configs/nao_obstacle.yaml and tests/test_task_space.py cover the solver
 def test_placement_hit_without_avoidance_cleared_in_task_space(swing_model, outward_swing):
     swing = outward_swing
     ob = lo.place_obstacles(swing, 0)

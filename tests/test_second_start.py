@@ -69,6 +69,7 @@ def test_second_start_reaches_the_geodesic(sparse_band):
     assert np.all(np.isin(st[~ok], [Status.STALLED, Status.OFF_MANIFOLD, Status.MAX_ITER]))
 
 
+@pytest.mark.slow  # a second pair of two-start compiles (about 30 s on 2 cores)
 def test_single_and_batched_choose_alike(sparse_band):
     """The single-path kernel (lax.cond) and the batch (gathered chunks) take the same start per path."""
     M, model, A, B, true = sparse_band
