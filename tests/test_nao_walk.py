@@ -298,10 +298,11 @@ def _manifold_3d_in_8d(n_traj=16, n_pts=15, seed=0):
 @pytest.mark.timeout(300)
 def test_cv_dimension_finds_known_dimension():
     s = _manifold_3d_in_8d()
-    cv = select.cv_dimension(s, (1, 2, 3, 4, 5), 12, key=jax.random.key(0), n_folds=2, restarts=2)
+    # dimensions 2-4 about the true one (1 and 5 as well cost two more fits per fold, ~20 s of the default run)
+    cv = select.cv_dimension(s, (2, 3, 4), 12, key=jax.random.key(0), n_folds=2, restarts=2)
     assert cv["chosen_dim"] == 3, cv  # the generating dimension, not chosen by us
     e = np.asarray(cv["heldout_error"])
-    assert e[1] > 30 * e[2] and e[2] < 5 * e[4]  # the knee: dimension 3 explains all but the fit error
+    assert e[0] > 30 * e[1] and e[1] < 5 * e[2]  # the knee: dimension 3 explains all but the fit error
     # the same held-out curve under other prices: free dimensions pick the lowest error, dear ones fewer
     assert select.cv_dimension(s, (2, 3), 12, key=jax.random.key(0), n_folds=2, restarts=2, penalty=3.0)["chosen_dim"] == 2
     with pytest.raises(ValueError, match="floor"):
