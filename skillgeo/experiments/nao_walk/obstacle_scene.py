@@ -212,6 +212,7 @@ def scene_validation(cfg, obst: Obstacles) -> dict:
             "min_distance_any_geom_m": stats([r["min_distance"] for r in rows]),
             "closest_geoms": sorted({r["closest_geom"] for r in rows if r["closest_geom"]}),
             "stable": int(sum(r["stable"] for r in rows)),
+            "fell_cases": [k for k, r in enumerate(rows) if not r["stable"]],
             "foot_error_m": stats([r["foot_error"] for r in rows]),
             "support_slip_m": stats([r["max_support_slip"] for r in rows]),
             "swing_foot_floor_impulse_Ns": stats([r["swing_floor_force"] for r in rows]),
