@@ -24,9 +24,11 @@ by each feature, gives the tangent space T_k at every centre; restart r starts
 from Theta_k = P_{T_k} B_r, a random global frame B_r [D, d] projected on every
 local tangent space, so its bases are already aligned between neighbouring
 centres (plain ALS from unaligned random Theta crawls: the gauge between centres
-is a slow mode).  Restarts run in parallel under vmap (`als_restarts`) and the
-one with the lowest final L is kept; each stops when the relative improvement of
-L falls under `tol` or at `max_iter`.
+is a slow mode).  Restarts run in parallel (`als_restarts`) and the one with the
+lowest final L is kept; each stops when the relative improvement of L falls under
+`tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
+planes stop moving).  All restarts run together with the edge sums streamed in
+chunks (`skillgeo.manifold.alternation`, which also gives the cost of each step).
 
 Numerics.  The theta-step's normal matrix squares the condition number of the feature
 design Phi, which overlapping normalised RBFs make large (cond(Phi) ~ 1e4); float32 cannot
@@ -41,14 +43,13 @@ never returns non-finite parameters: it raises a ValueError saying what to chang
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
+from skillgeo.manifold.alternation import ALSState, als_batched, centre_sums, local_scatter
 from skillgeo.manifold.features import choose_centres, rbf_features
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
@@ -57,7 +58,6 @@ __all__ = [
     "fit",
     "FitOptions",
     "ALSState",
-    "als",
     "als_restarts",
     "centre_residuals",
     "eps_step",
@@ -68,33 +68,25 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class FitOptions:
-    """Regularisers and stopping rule (see module docstring for the maths)."""
+    """Regularisers, stopping rule and edge chunk size (see module docstring for the maths).
+
+    stop: "objective" (default) stops a restart when the relative decrease of L per alternation
+      is <= tol; "tangent" when the tangent planes at the centres moved by <= tol_tangent (root
+      sum of squared sines of the principal angles, largest over the centres) in one alternation.
+      Either way at most max_iter alternations; `FitDiagnostics.n_iter` says how many ran.
+    chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
+      multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
+      whatever the number of edges.  Results do not depend on it beyond rounding.
+    """
 
     lam_eps: float = 1e-3
     lam_align: float = 1e-3
     lam_theta: float = 1e-6
     tol: float = 1e-4
     max_iter: int = 100
-
-
-class ALSState(NamedTuple):
-    """State of one LSML restart (`als`); batched over restarts by `als_restarts`.
-
-    theta: [f, D, d] current Theta.  eps: [E, d] current alignment factors.
-    loss: [] full objective L(theta, eps) after the last alternation (inf before the first).
-    prev_loss: [] L after the alternation before.  it: [] alternations run.
-    history: [max_iter] relative residual sum||H eps - Delta||^2 / sum||Delta||^2 after each
-      alternation (NaN after it stopped).
-    objective: [max_iter] full objective L after each alternation (NaN after it stopped).
-    """
-
-    theta: jax.Array
-    eps: jax.Array
-    loss: jax.Array
-    prev_loss: jax.Array
-    it: jax.Array
-    history: jax.Array
-    objective: jax.Array
+    stop: str = "objective"
+    tol_tangent: float = 1e-4
+    chunk: int = 8192
 
 
 def eps_step(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps) -> jax.Array:
@@ -152,61 +144,26 @@ def objective(theta, eps, Phi, Delta, lam_eps, reg) -> tuple[jax.Array, jax.Arra
     return data + lam_eps * jnp.sum(eps**2) + jnp.sum(th * (reg @ th)), data
 
 
-def centre_residuals(theta, eps, Phi, Delta) -> jax.Array:
+def centre_residuals(theta, eps, Phi, Delta, chunk: int | None = None) -> jax.Array:
     """[f] the relative data residual around each feature (`FitDiagnostics.centre_residuals`).
 
     theta [f, D, d], eps [E, d], Phi [E, f] midpoint features, Delta [E, D] (zero padding rows add
     nothing).  With r_e = H(xbar_e) eps_e - Delta_e and weights w_ek = |Phi_ek|:
     sum_e w_ek ||r_e||^2 / sum_e w_ek ||Delta_e||^2.  For normalised RBFs (rows of Phi sum to 1) the
-    numerators and denominators sum over k to the totals of the relative residual.
+    numerators and denominators sum over k to the totals of the relative residual.  Summed over
+    edge chunks of `chunk` (default: all at once; E a multiple of it), so no [E, D, d] array.
     """
-    H = jnp.einsum("ek,kDd->eDd", Phi, theta)
-    r2 = jnp.sum((jnp.einsum("eDd,ed->eD", H, eps) - Delta) ** 2, axis=1)
-    w = jnp.abs(Phi)
-    den = w.T @ jnp.sum(Delta**2, axis=1)
-    return (w.T @ r2) / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
+    num, den = centre_sums(theta, eps, Phi, Delta, Phi.shape[0] if chunk is None else chunk)
+    return num / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
 
 
-def als(theta0, Phi, Delta, reg, lam_eps, tol, max_iter: int) -> ALSState:
-    """One restart of alternating least squares from theta0 [f, D, d] (a lax.while_loop).
-
-    Alternates `theta_step` then `eps_step` (eps starts at `eps_step(theta0)`) until the
-    relative decrease of L falls to `tol` (after at least 2 alternations) or `max_iter`
-    (static) alternations ran.  Phi [E, f], Delta [E, D], reg [f d, f d] as in `theta_step`.
-    A kernel (un-jitted); `fit` runs it batched over restarts as `als_restarts`.
-    """
-    total = jnp.sum(Delta**2)
-    eps0 = eps_step(theta0, Phi, Delta, lam_eps)
-    hist0 = jnp.full((max_iter,), jnp.nan, dtype=Delta.dtype)
-    inf = jnp.asarray(jnp.inf, Delta.dtype)
-    s0 = ALSState(theta0, eps0, inf, inf, jnp.asarray(0), hist0, hist0)
-
-    def cond(s):
-        rel = (s.prev_loss - s.loss) / jnp.maximum(jnp.abs(s.prev_loss), 1e-300)
-        not_done = (s.it < 2) | (rel > tol)
-        return (s.it < max_iter) & not_done
-
-    def body(s):
-        theta = theta_step(s.eps, Phi, Delta, reg)
-        eps = eps_step(theta, Phi, Delta, lam_eps)
-        loss, data = objective(theta, eps, Phi, Delta, lam_eps, reg)
-        hist = s.history.at[s.it].set(data / total)
-        obj = s.objective.at[s.it].set(loss)
-        return ALSState(theta, eps, loss, s.loss, s.it + 1, hist, obj)
-
-    return jax.lax.while_loop(cond, body, s0)
+# the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
+als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
 
 
-# the program `fit` runs: `als` over a leading restart axis of theta0 [restarts, f, D, d]
-als_restarts = jit(
-    jax.vmap(als, in_axes=(0, None, None, None, None, None, None)),
-    static_argnums=(6,),
-)
-
-
-def _initial_theta(B, Phi, Delta, dim):
+def _initial_theta(B, Phi, Delta, dim, chunk):
     """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]."""
-    C = jnp.einsum("ek,eD,eF->kDF", Phi, Delta, Delta)  # feature-weighted scatter per centre
+    C = local_scatter(Phi, Delta, chunk)  # [f, D, D] feature-weighted scatter per centre
     _, U = jnp.linalg.eigh(C)
     U = U[:, :, -dim:]  # [f, D, d] top-d local principal directions
     P = jnp.einsum("kDd,kFd->kDF", U, U)
@@ -321,10 +278,14 @@ def _validate(X, edges, dim, n_rbf, restarts):
 def _validate_options(options, width, width_scale, normalized, store_paths):
     if not isinstance(options, FitOptions):
         raise ValueError(f"options: expected a FitOptions, got {type(options).__name__}")
-    for name in ("lam_eps", "lam_align", "lam_theta", "tol"):
+    for name in ("lam_eps", "lam_align", "lam_theta", "tol", "tol_tangent"):
         _positive_float(getattr(options, name), f"options.{name}", allow_zero=True)
     if not _is_int(options.max_iter) or options.max_iter < 1:
         raise ValueError(f"options.max_iter: must be a positive integer, got {options.max_iter!r}")
+    if options.stop not in ("objective", "tangent"):
+        raise ValueError(f"options.stop: expected 'objective' or 'tangent', got {options.stop!r}")
+    if not _is_int(options.chunk) or options.chunk < 512 or options.chunk % 512:
+        raise ValueError(f"options.chunk: must be a positive multiple of 512, got {options.chunk!r}")
     if width is None:
         _positive_float(width_scale, "width_scale")
     else:
@@ -393,7 +354,12 @@ def fit(
         Xj = jnp.asarray(X, dtype)
         cj = jnp.asarray(c, dtype)
         wj = jnp.asarray(w, dtype)
-        feat = jax.vmap(lambda x: rbf_features(x, cj, wj, normalized))
+        vfeat = jax.vmap(lambda x: rbf_features(x, cj, wj, normalized))
+
+        def feat(x):  # [m, f] features of x [m, D], chunked: no [m, f, D] temporary
+            step = options.chunk
+            return jnp.concatenate([vfeat(x[s:s + step]) for s in range(0, len(x), step)])
+
         i, j = edges[:, 0], edges[:, 1]
         Delta = Xj[j] - Xj[i]
         Phi = feat(0.5 * (Xj[i] + Xj[j]))
@@ -404,11 +370,14 @@ def fit(
             raise ValueError(f"width: the RBF features are not finite at width {w:.3g} in "
                              f"{jnp.dtype(dtype).name}; use a larger width or width_scale")
         # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
-        # multiple of 512, so that graphs of similar size share one compiled solver.
-        pad = (-len(edges)) % 512
+        # multiple of 512, so that graphs of similar size share one compiled solver, and beyond
+        # one chunk to a multiple of the chunk (`FitOptions.chunk`).
+        chunk = options.chunk
+        pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
         Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
         f = Phi.shape[1]
-        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim)
+        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim, chunk)
+        Phi_centres = vfeat(cj)  # [f, f] features of the centres (the "tangent" stopping rule)
         W = _whitening(Phi)
         T = None if W is None else W[0]
         if W is None:
@@ -419,12 +388,13 @@ def fit(
             )
         else:  # the same problem in the coordinates Psi = T^{-1} Theta (`_whitening`)
             Tinv = W[1]
-            Phi, dPhi = Phi @ T, dPhi @ T
+            Phi, dPhi, Phi_centres = Phi @ T, dPhi @ T, Phi_centres @ T
             theta0 = jnp.einsum("jk,rkDd->rjDd", Tinv, theta0)
             M = options.lam_align * (dPhi.T @ dPhi) + options.lam_theta * (T.T @ T)
             reg = s2 * jnp.kron(M, jnp.eye(dim, dtype=dtype))
 
-    st = als_restarts(theta0, Phi, Delta, reg, options.lam_eps, options.tol, options.max_iter)
+    st = als_restarts(theta0, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol, options.tol_tangent,
+                      options.max_iter, options.stop, chunk)
     finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
     if not bool(jnp.any(finite)):
         raise ValueError(
@@ -441,7 +411,8 @@ def fit(
             raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
 
     with jax.default_matmul_precision("highest"):
-        per_centre = centre_residuals(theta, st.eps[best], jnp.pad(Phi_features, ((0, pad), (0, 0))), Delta)
+        per_centre = centre_residuals(theta, st.eps[best], jnp.pad(Phi_features, ((0, pad), (0, 0))), Delta,
+                                      min(chunk, Delta.shape[0]))
 
     if store_paths is None:
         store_paths = n <= 3000
