@@ -74,7 +74,8 @@ def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
     d = A.shape[-1]
     if d > 8:
         L = jnp.linalg.cholesky(A)
-        return jax.scipy.linalg.cho_solve((L, True), b[..., None])[..., 0]
+        y = jax.lax.linalg.triangular_solve(L, b[..., None], left_side=True, lower=True)
+        return jax.lax.linalg.triangular_solve(L, y, left_side=True, lower=True, transpose_a=True)[..., 0]
     L = [[None] * d for _ in range(d)]
     for j in range(d):
         s = A[..., j, j] - sum((L[j][k] ** 2 for k in range(j)), jnp.zeros_like(A[..., 0, 0]))
@@ -249,7 +250,9 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
         on = active(s)
         ZtZ, ZtD = normal_equations(s.eps, Phi, Delta, chunk)
         f = ZtZ.shape[1] // d
-        sol = jax.scipy.linalg.solve(ZtZ + reg, ZtD, assume_a="pos")  # [R, f d, D]
+        L = jnp.linalg.cholesky(ZtZ + reg)  # [R, f d, f d]: (f d)^3 / 3 per restart
+        y = jax.lax.linalg.triangular_solve(L, ZtD, left_side=True, lower=True)
+        sol = jax.lax.linalg.triangular_solve(L, y, left_side=True, lower=True, transpose_a=True)  # [R, f d, D]
         theta = sol.reshape(R, f, d, -1).transpose(0, 1, 3, 2)
         eps, data, e2 = eps_and_data(theta, Phi, Delta, lam_eps, chunk)
         th = theta.transpose(0, 1, 3, 2).reshape(R, f * d, -1)  # [R, (f d), D]
