@@ -181,7 +181,7 @@ def main(argv=None):
     ap.add_argument("--tangent-tol", type=float, default=1e-4)
     ap.add_argument("--only", default="sweeps,targets,memory,graph")
     ap.add_argument("--max-iter", type=int, default=None,
-                    help="sweeps only: exactly this many alternations (tol=0) for both, per-alternation costs")
+                    help="targets and sweeps: exactly this many alternations (tol=0) for both, per-alternation costs")
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
@@ -193,7 +193,7 @@ def main(argv=None):
     predict = baseline_predictor(None)
     only = set(a.only.split(","))
     out = Path(a.out)
-    stem = "fit_scaling_cpu" + ("_quick" if a.quick else "")
+    stem = "fit_scaling_cpu" + ("_quick" if a.quick else "") + (f"_it{a.max_iter}" if a.max_iter else "")
     path = out / f"{stem}.json"
     R = json.loads(path.read_text()) if path.exists() else {}
     R.update(machine=machine_info("cpu", "shared 2-core VM: timings noisy"), dtype="float64" if a.x64 else "float32",
@@ -206,9 +206,12 @@ def main(argv=None):
         R["targets"] = []
         for tg in TARGETS:
             cfg = {k: tg[k] for k in BASE}
-            row = row_for(sg, base_mod, cfg, a.baseline_max_s, predict, a.tangent_tol)
-            row.update(name=tg["name"], limit_s=tg["limit_s"], met_default=row["run_s"] <= tg["limit_s"],
-                       met_tangent_stop=row.get("tangent_stop_run_s", np.inf) <= tg["limit_s"])
+            row = row_for(sg, base_mod, cfg, a.baseline_max_s, predict, None if a.max_iter else a.tangent_tol,
+                          a.max_iter)
+            row.update(name=tg["name"], limit_s=tg["limit_s"])
+            if a.max_iter is None:
+                row.update(met_default=row["run_s"] <= tg["limit_s"],
+                           met_tangent_stop=row.get("tangent_stop_run_s", np.inf) <= tg["limit_s"])
             R["targets"].append(row)
             save()
     if "sweeps" in only:
