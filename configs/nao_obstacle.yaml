@@ -29,6 +29,7 @@ nao_walk:
   obstacle_margin: 0.005 # task space (and the joint-space method's lift): every leg geom keeps this clearance
   joint_margin: 0.008    # joint-space points: poses whose leg geoms come within this of an obstacle
   task_iter: 400         # iterations of the task-space solves
+  task_starts: 3         # the task-space method from the swing and 2 bent copies (the shortest deliverable kept)
   feedforward: true      # obstacle swings played with static feed-forward targets (skillgeo.robots.nao.feedforward)
   rows_per_segment: 5
   n_substeps: 10

@@ -6,13 +6,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-# Tests compile far more than they run: XLA's backend at -O0 without LLVM's expensive passes compiles
-# the CPU programs ~15-20% faster (measured on the constrained staged batch and the fit tests; each
-# test compares programs compiled under the same flags).  A user's XLA_FLAGS win.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
-
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)

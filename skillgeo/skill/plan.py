@@ -34,11 +34,12 @@ import numpy as np
 
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import anchor_field, default_manifold_tol, off_manifold
+from skillgeo.geodesics.multistart import DELIVERABLE, bent_starts, shortest_deliverable
 from skillgeo.geodesics.reaching import Reach, reach_pose
 from skillgeo.geodesics.stick_shorten import StickShorten
 from skillgeo.geodesics.task_space import TaskSpaceConstrained, constraint_values, task_space_path
 from skillgeo.geodesics.unconstrained import geodesic_paths
-from skillgeo.manifold.model import TangentModel, tangent_basis
+from skillgeo.manifold.model import TangentModel
 from skillgeo.robots.generic import task_point
 from skillgeo.skill.constraints import RobotConstraints, constraint_data, robot_constraints
 from skillgeo.skill.learn import task_positions
@@ -129,30 +130,6 @@ def equal_arc_length(path: np.ndarray, n: int, keep: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(grid, s, path[:, j]) for j in range(path.shape[1])], 1)
 
 
-#: the bent starts of each segment: the geodesic's midpoint pushed this fraction of its length along
-#: each tangent direction normal to the chord, both ways (2 (d - 1) starts beside the geodesic)
-BEND = 0.25
-
-
-def bent_starts(model: TangentModel, path: jax.Array) -> jax.Array:
-    """[1 + 2 (d - 1), n, D] starts of the constrained solve: the geodesic path [n, D] itself and copies
-    bent by BEND L sin(pi s) along the tangent directions at its midpoint orthogonal to the chord.
-    A straight path through an obstacle's centre is a saddle of the clearance (the pushes at its
-    points all act along the path), so the solve from the geodesic alone can stall inside; one of
-    the bent starts lies on each side."""
-    n, D = path.shape
-    Q = tangent_basis(model, path[n // 2])
-    u = path[-1] - path[0]
-    u = u / jnp.maximum(jnp.linalg.norm(u), 1e-30)
-    E = Q - u[:, None] * (u @ Q)[None]  # tangent directions without their chord part
-    U, sv, _ = jnp.linalg.svd(E, full_matrices=False)
-    dirs = U[:, : Q.shape[1] - 1].T  # [d - 1, D] orthonormal, normal to the chord
-    L = jnp.sum(jnp.linalg.norm(jnp.diff(path, axis=0), axis=1))
-    bump = BEND * L * jnp.sin(jnp.pi * jnp.linspace(0.0, 1.0, n, dtype=path.dtype))
-    bent = path[None] + bump[None, :, None] * jnp.concatenate([dirs, -dirs])[:, None, :]
-    return jnp.concatenate([path[None], bent])
-
-
 def _refine(model, paths, data):
     """The constrained solve of every segment [S, n, D] from each of its starts (`bent_starts`):
     TaskPathResult leaves [S, C, ...]."""
@@ -171,21 +148,6 @@ def _refine_many(model, paths, data_b):
 def _pose_checks_many(model, q, data_b):
     """`_pose_checks` of requests' poses [B, W, D] with their own obstacles."""
     return jax.vmap(lambda p, d: _pose_checks(model, p, d), in_axes=(0, _BATCHED))(q, data_b)
-
-
-#: segment states a plan may deliver: certified optimal, or at rest short of optimality (`_certify`)
-DELIVERABLE = (Status.SUCCESS, Status.STALLED)
-
-
-def _pick(ref) -> tuple[np.ndarray, object]:
-    """Per segment the index of its best start: the shortest deliverable one (SUCCESS or STALLED: at
-    rest, feasible, on the skill; the optimality label does not rank, so a start near the optimality
-    threshold cannot flip the choice), else the largest min_constraint."""
-    st, L, h = (np.asarray(a) for a in (ref.status, ref.length, ref.min_constraint))
-    ok = np.isin(st, DELIVERABLE)
-    best = np.where(ok.any(1), np.argmin(np.where(ok, L, np.inf), 1), np.argmax(h, 1))
-    take = lambda a: np.asarray(a)[np.arange(a.shape[0]), best]  # noqa: E731
-    return best, jax.tree_util.tree_map(take, ref)
 
 
 def padded(fn, q: jax.Array, bucket: int = 1024) -> np.ndarray:
@@ -341,7 +303,7 @@ def _plan_group(model, robot, reqs, timing: bool = True) -> list[Plan]:
     ref_all = _refine_many(model, geo.path.reshape(B, W - 1, n_seg, D), data_l)
     for j, b in enumerate(live):
         take = lambda a: np.asarray(a)[j]  # noqa: E731
-        _, ref = _pick(jax.tree_util.tree_map(take, ref_all))
+        _, ref = shortest_deliverable(jax.tree_util.tree_map(take, ref_all))
         seg_paths = np.asarray(ref.path)
         path = np.concatenate([seg_paths[0], *[p[1:] for p in seg_paths[1:]]])
         if not timing:

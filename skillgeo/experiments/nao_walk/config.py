@@ -29,7 +29,9 @@ class NaoWalkConfig:
     from the start and goal footprints; the task-space method keeps every leg geom ``obstacle_margin``
     away, the joint-space method's obstacle points are the poses within ``joint_margin`` (Algorithm 1,
     then the floor lift that keeps ``obstacle_margin``; both task-space solves run at most
-    ``task_iter`` iterations).  ``feedforward``: the obstacle swings are played (MJX and C MuJoCo, with
+    ``task_iter`` iterations; the task-space method starts from the swing and its first
+    ``task_starts - 1`` bent copies, :func:`skillgeo.geodesics.multistart.bent_starts`, and keeps the
+    shortest deliverable result).  ``feedforward``: the obstacle swings are played (MJX and C MuJoCo, with
     the obstacles colliding) with static feed-forward targets (:mod:`skillgeo.robots.nao.feedforward`).
     ``ball_radius`` / ``ball_margin``: the former ball scene's (``skillgeo.robots.nao.obstacles``), not
     used by the experiment any more.
@@ -62,6 +64,7 @@ class NaoWalkConfig:
     obstacle_margin: float = field(default=0.005, metadata={"range": (0.0, 0.05)})
     joint_margin: float = field(default=0.008, metadata={"range": (0.0, 0.1)})
     task_iter: int = field(default=400, metadata={"range": (1, 10**6)})
+    task_starts: int = field(default=1, metadata={"range": (1, 64)})
     feedforward: bool = True
     rows_per_segment: int = field(default=5, metadata={"range": (1, 100)})
     n_substeps: int = field(default=10, metadata={"range": (1, 1000)})

@@ -76,6 +76,10 @@ def obstacles(cfg, skills, opts, seed: int):
     s, g = lo.obstacle_steps(cfg.n_obstacle, np.random.default_rng(seed + 5))
     allb = gen.generate_steps(skills, leg, s, g, opts=opts)
     ok = np.nonzero(np.asarray(allb.status) == 0)[0]
+    if ok.size == 0:  # no step of the draw generated: no obstacle case (the later stages skip)
+        e = np.zeros((0, 0, 3))
+        return (Obstacles(allb, None, np.zeros((0, 0, 7)), np.zeros((0, 0, 6)), e, e, e, {}, {}),
+                {"n_cases": 0, "n_generated": int(cfg.n_obstacle)})
     base = jax.tree_util.tree_map(lambda a: a[ok], allb)
     swing = jnp.asarray(base.leg[:, :opts.n_swing])
     ob = lo.place_obstacles(swing, leg, post_radius=cfg.post_radius, post_gap=cfg.obstacle_gap,
@@ -87,7 +91,8 @@ def obstacles(cfg, skills, opts, seed: int):
     jax.block_until_ready(rj.path)
     tj = time.perf_counter() - t
     t = time.perf_counter()
-    rt = lo.avoid_task_space(skills.swing(leg), leg, swing, ob, margin=cfg.obstacle_margin, max_iter=cfg.task_iter)
+    rt = lo.avoid_task_space(skills.swing(leg), leg, swing, ob, margin=cfg.obstacle_margin, max_iter=cfg.task_iter,
+                             starts=cfg.task_starts)
     jax.block_until_ready(rt.path)
     tt = time.perf_counter() - t
     t = time.perf_counter()
@@ -194,6 +199,8 @@ def scene_validation(cfg, obst: Obstacles) -> dict:
     the post and the box as colliding geoms: contacts with any robot geom, stability, foot error."""
     from skillgeo.robots.nao import scene
 
+    if obst.n == 0:
+        return {"n_cases": 0}
     R = cfg.rows_per_segment
     out = {}
     t = time.perf_counter()

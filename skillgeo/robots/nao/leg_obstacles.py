@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
+from skillgeo.geodesics.multistart import bent_starts, shortest_deliverable
 from skillgeo.geodesics.path import resample
 from skillgeo.geodesics.task_space import TaskSpaceConstrained, task_space_path
 from skillgeo.robots.generic.distances import safe_norm
@@ -173,9 +174,12 @@ def _task_jit(model, paths, data, solver):
 
 def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: float = 0.003,
                      lift: float = 0.012, slope: float = 0.4, slack: float = 0.001, skin: float = 0.003,
-                     max_iter: int = 400, gamma_smooth: float = 0.4):
+                     max_iter: int = 400, gamma_smooth: float = 0.4, starts: int = 1):
     """Swings ``[B, n, 11]`` (on the swing manifold ``model``, endpoints kept) moved around the obstacles
     through the FK (module docstring): a batched :class:`~skillgeo.geodesics.task_space.TaskPathResult`.
+    ``starts`` > 1: solved also from the first ``starts - 1`` bent copies of each swing
+    (:func:`skillgeo.geodesics.multistart.bent_starts`; a swing started through the post can rest
+    about its far side), keeping each swing's shortest deliverable result (numpy leaves).
     ``gamma_smooth`` 0.4 (the solver's default 0.2): measured on 16 post cases (gap 6 mm, margin
     5 mm), 0.2 leaves 1-2 erratic paths that jump between via points and end OFF_MANIFOLD, 0.4 none."""
     dt = model.theta.dtype
@@ -189,7 +193,15 @@ def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: 
     solver = TaskSpaceConstrained(leg_constraint_left if leg == 0 else leg_constraint_right, skin=skin,
                                   gamma_smooth=gamma_smooth, max_iter=int(max_iter))
     solver = solver.anchored(model)
-    return _task_jit(model, swing, data, solver)
+    if starts <= 1:
+        return _task_jit(model, swing, data, solver)
+    # the swing and its first starts - 1 bent copies (skillgeo.geodesics.multistart), the shortest deliverable kept
+    paths = jax.vmap(bent_starts, in_axes=(None, 0))(model, swing)[:, :starts]  # [B, C, n, 11]
+    C = paths.shape[1]
+    data_c = jax.tree_util.tree_map(lambda a: jnp.repeat(a, C, axis=0), data)
+    res = _task_jit(model, paths.reshape(B * C, *paths.shape[2:]), data_c, solver)
+    _, best = shortest_deliverable(jax.tree_util.tree_map(lambda a: np.asarray(a).reshape(B, C, *np.shape(a)[1:]), res))
+    return best
 
 
 #: Sole depths (m; negative: heights above the floor) of the joint-space floor no-go points of
