@@ -53,13 +53,13 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from skillgeo.geodesics.algorithm1 import curvature, mean_curvature
 from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_step, manifold_tolerance
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
-    clip_moves, frames, inv_laplacian, path_frames, path_length, resample, stick_step, tangential,
+    clip_moves, frames, inv_laplacian, path_frames, path_length, resample, safe_norm, stick_step,
 )
 from skillgeo.geodesics.stick_shorten import path_certificates
 from skillgeo.manifold.model import TangentModel
@@ -68,16 +68,19 @@ from skillgeo.status import Status
 __all__ = ["TaskSpaceConstrained", "TaskPathResult", "task_space_path", "constraint_values", "with_midpoints", "MIN_SCALE"]
 
 MIN_SCALE = 1e-3  # the tangential steps shrunk below this factor: the feasible path is at rest
+QP_ROUNDS = 4  # augmented-Lagrangian multiplier updates of one QP solve
+QP_NEWTON = 3  # Newton steps on the augmented Lagrangian per multiplier update
+RHO = 1e2  # the QP's penalty, relative to the energy Hessian's diagonal 4
 OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (TaskSpaceConstrained.optimality_tol)
 
 
 class TaskPathState(NamedTuple):
     path: jax.Array  # [n, D]
     it: jax.Array  # []
-    change: jax.Array  # [] relative length change of the last iteration
-    worst: jax.Array  # [] min h over the interior points
-    scale: jax.Array  # [] factor of the tangential step sizes (halved when an iteration lengthens the path)
-    held: jax.Array  # [n-2, d, d] the held constraint directions of the last push (`push`'s G)
+    change: jax.Array  # [] the last QP step's largest point move relative to the length
+    worst: jax.Array  # [] min h over the interior points and the segment midpoints
+    scale: jax.Array  # [] trust-region factor (halved by a rejected step, doubled by an accepted one)
+    lam: jax.Array  # [2n-3, K] multipliers of the normalised rows (`linearise`), the QP's warm start
 
 
 @partial(jax.tree_util.register_dataclass,
@@ -115,6 +118,29 @@ def with_midpoints(path: jax.Array) -> jax.Array:
     return jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
 
 
+class PathRows(NamedTuple):
+    """The constraint rows of a path [n, D] linearised for the QP (`TaskSpaceConstrained.linearise`):
+    rows r over the n - 2 interior points then the n - 1 segment midpoints, K constraints each.
+    h [2n-3, K] values; c [2n-3, K] (h - skin) / |grad h| (0 where not used); use [2n-3, K] bool
+    (finite, non-zero gradient, c below a spacing); UL, UR [2n-3, K, d] the unit gradient with
+    respect to the row's left / right point in its tangent coordinates (a point row: UR = 0);
+    inv [2n-3, K] 1 / |grad h| (0: not a row)."""
+
+    h: jax.Array
+    c: jax.Array
+    use: jax.Array
+    UL: jax.Array
+    UR: jax.Array
+    inv: jax.Array
+
+
+def _row_points(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """([2n-3], [2n-3]) the path points whose tangent moves a row of `PathRows` follows (left, right):
+    interior point i: (i, i); midpoint j: (j, j + 1)."""
+    pts = np.arange(1, n - 1)
+    return np.concatenate([pts, np.arange(n - 1)]), np.concatenate([pts, np.arange(1, n)])
+
+
 @partial(jax.tree_util.register_dataclass,
          data_fields=["skin", "gamma", "gamma_smooth", "eta_length", "eta_stick", "eta_anchor", "damping", "tol",
                       "manifold_tol", "optimality_tol", "anchor"],
@@ -134,7 +160,7 @@ class TaskSpaceConstrained:
     skin: jax.Array | float = 0.005
     gamma: jax.Array | float = 0.5
     gamma_smooth: jax.Array | float = 0.2
-    eta_length: jax.Array | float = 0.1
+    eta_length: jax.Array | float = 1.0
     eta_stick: jax.Array | float = 0.5
     eta_anchor: jax.Array | float = 1.0
     damping: jax.Array | float = 1e-6
@@ -162,72 +188,115 @@ class TaskSpaceConstrained:
         JJ = jnp.concatenate([Jp, 0.5 * Jm[:-1], 0.5 * Jm[1:]], axis=1)  # [n-2, 3K, D]
         return H, JJ @ Q[1:-1]
 
-    def push(self, p: jax.Array, Q: jax.Array, data) -> tuple[jax.Array, jax.Array]:
-        """(moves [n-2, D] of the interior points toward h >= skin, G [n-2, d, d] = A^T W A over the
-        rows within 2 skin: the held directions of each point, `slide` removes them from a move),
-        over the point's `rows`."""
-        H, AA = self.rows(p, Q, data)
+    def linearise(self, p: jax.Array, Q: jax.Array, data) -> PathRows:
+        """`PathRows` of path p [n, D] (frames Q [n, D, d]): every constraint row at the interior points
+        and at all segment midpoints, linearised in the interior points' tangent coordinates and
+        normalised to unit gradient (module docstring, the QP)."""
+        n = p.shape[0]
+        pts = jnp.concatenate([p[1:-1], 0.5 * (p[1:] + p[:-1])])
+        h, J = jax.vmap(lambda q: (self.constraint(q, data), jax.jacfwd(self.constraint)(q, data)))(pts)
+        il, ir = _row_points(n)  # [2n-3] the path points each row's left / right gradient belongs to
+        # a point row moves with its point; a midpoint row with each of its two ends at half the rate
+        # (an endpoint is fixed: its part is 0)
+        wl = np.concatenate([np.ones(n - 2), 0.5 * (np.arange(n - 1) > 0)])
+        wr = np.concatenate([np.zeros(n - 2), 0.5 * (np.arange(1, n) < n - 1)])
+        GL = jnp.einsum("rkD,rDd->rkd", J, Q[il]) * jnp.asarray(wl, p.dtype)[:, None, None]
+        GR = jnp.einsum("rkD,rDd->rkd", J, Q[ir]) * jnp.asarray(wr, p.dtype)[:, None, None]
+        nrm = jnp.sqrt(jnp.sum(GL * GL, -1) + jnp.sum(GR * GR, -1))  # [2n-3, K]
+        use = jnp.isfinite(h) & jnp.isfinite(nrm) & (nrm > 0)
+        inv = jnp.where(use, 1.0 / jnp.where(use, nrm, 1.0), 0.0)
+        c = jnp.where(use, (h - self.skin) * inv, 0.0)
+        return PathRows(h, c, use, GL * inv[..., None], GR * inv[..., None], inv)
 
-        def one(hi, A, Qi):
-            act = hi < self.skin
-            eye = self.damping * jnp.eye(Qi.shape[1], dtype=Qi.dtype)
-            Aa = A * act[:, None]
-            t = jnp.linalg.solve(Aa.T @ Aa + eye, Aa.T @ jnp.where(act, self.skin - hi, 0.0))
-            Ah = A * (hi < 2.0 * self.skin)[:, None]
-            return Qi @ t, Ah.T @ Ah
+    def qp_step(self, p: jax.Array, Q: jax.Array, rows: PathRows, lam0: jax.Array, mu) -> tuple[jax.Array, jax.Array]:
+        """(t [n-2, d], lam [2n-3, K]): the QP step of the interior points in their tangent coordinates
+        and the multipliers of the normalised rows, by `QP_ITERS` augmented-Lagrangian Newton steps
+        from the multipliers lam0 (module docstring)."""
+        n, d = p.shape[0], Q.shape[-1]
+        m = n - 2
+        dt = p.dtype
+        il, ir = _row_points(n)
+        SL = jnp.asarray(np.eye(n)[il][:, 1:-1], dt)  # [2n-3, n-2] one-hot of the row's interior point
+        SR = jnp.asarray(np.eye(n)[ir][:, 1:-1], dt)
+        Qi = Q[1:-1]
+        # energy sum_j ||d_j + Q_{j+1} t_{j+1} - Q_j t_j||^2: gradient 2 Q_i^T (2 q_i - q_{i-1} - q_{i+1}),
+        # Hessian blocks 4 I (+ damping) on the diagonal, -2 Q_i^T Q_{i+1} beside it
+        g = 2.0 * jnp.einsum("iDd,iD->id", Qi, 2.0 * p[1:-1] - p[:-2] - p[2:]).reshape(-1)
+        off = -2.0 * jnp.einsum("iDd,iDe->ide", Qi[:-1], Qi[1:])  # [m-1, d, d]
+        up = jnp.asarray(np.eye(m, k=1), dt)
+        Kb = (jnp.einsum("ij,de->ijde", jnp.eye(m, dtype=dt), (4.0 + mu) * jnp.eye(d, dtype=dt))
+              + jnp.einsum("ij,ide->ijde", up, jnp.pad(off, ((0, 1), (0, 0), (0, 0))))
+              + jnp.einsum("ji,jed->ijde", up, jnp.pad(off, ((0, 1), (0, 0), (0, 0)))))
+        Kmat = Kb.transpose(0, 2, 1, 3).reshape(m * d, m * d)
+        UL, UR, c, use = rows.UL, rows.UR, rows.c, rows.use
+        rho = RHO * 4.0
 
-        return jax.vmap(one)(H, AA, Q[1:-1])
+        def apply(t):  # [m*d] -> [2n-3, K] A t
+            T = t.reshape(m, d)
+            return jnp.einsum("rkd,rd->rk", UL, SL @ T) + jnp.einsum("rkd,rd->rk", UR, SR @ T)
 
-    def slide(self, Q: jax.Array, G: jax.Array, v: jax.Array) -> jax.Array:
-        """v [n-2, D] (gradients at the interior points, tangent) without its part along the held
-        constraint gradients: t - (G + mu I)^{-1} G t in tangent coordinates t = Q^T v, so a point
-        held by a constraint slides along it instead of into it."""
-        def one(Qi, Gi, vi):
-            t = Qi.T @ vi
-            eye = jnp.eye(Gi.shape[0], dtype=vi.dtype) * (self.damping + 1e-9 * jnp.trace(Gi))
-            return Qi @ (t - jnp.linalg.solve(Gi + eye, Gi @ t))
+        def newton(_, carry):  # the AL's minimiser in t for fixed multipliers (piecewise quadratic)
+            t, lam = carry
+            w = jnp.where(use & (lam - rho * (c + apply(t)) > 0), rho, 0.0)  # [2n-3, K] the AL's active rows
+            y = jnp.where(w > 0, lam - rho * c, 0.0)
+            BLL = jnp.einsum("rk,rkd,rke->rde", w, UL, UL)
+            BRR = jnp.einsum("rk,rkd,rke->rde", w, UR, UR)
+            BLR = jnp.einsum("rk,rkd,rke->rde", w, UL, UR)
+            M = (jnp.einsum("ri,rde,rj->ijde", SL, BLL, SL) + jnp.einsum("ri,rde,rj->ijde", SR, BRR, SR)
+                 + jnp.einsum("ri,rde,rj->ijde", SL, BLR, SR) + jnp.einsum("ri,red,rj->ijde", SR, BLR, SL))
+            rhs = -g + (SL.T @ jnp.einsum("rk,rkd->rd", y, UL) + SR.T @ jnp.einsum("rk,rkd->rd", y, UR)).reshape(-1)
+            H = Kmat + M.transpose(0, 2, 1, 3).reshape(m * d, m * d)
+            return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), rhs), lam
 
-        return jax.vmap(one)(Q, G, v)
+        def round_(_, carry):
+            t, lam = jax.lax.fori_loop(0, QP_NEWTON, newton, carry)
+            return t, jnp.where(use, jnp.maximum(lam - rho * (c + apply(t)), 0.0), 0.0)
+
+        t, lam = jax.lax.fori_loop(0, QP_ROUNDS, round_, (jnp.zeros(m * d, dt), jnp.where(use, lam0, 0.0)))
+        return t.reshape(m, d), lam
+
+    def merit(self, p: jax.Array, h: jax.Array, rows: PathRows, nu) -> jax.Array:
+        """[] the l1 merit sum ||q_{j+1} - q_j||^2 + nu sum (skin - h)_+ / |grad| of path p [n, D] with row
+        values h [2n-3, K] (`linearise`'s order), the normalisation of `rows` (frozen at the step's start)."""
+        v = jnp.where(rows.inv > 0, jnp.maximum(self.skin - h, 0.0) * rows.inv, 0.0)
+        v = jnp.where(jnp.isnan(h), jnp.inf, v)
+        return jnp.sum(jnp.diff(p, axis=0) ** 2) + nu * jnp.sum(v)
 
     def optimality(self, p: jax.Array, Q: jax.Array, data) -> jax.Array:
         """[] `kkt_optimality` of path p [n, D] (frames Q [n, D, d]) over its `rows`, the rows within
-        3 skin epsilon-active (the shorten step slides within 2 skin as measured before the last push,
-        which moves held points a little further out: module docstring)."""
+        3 skin epsilon-active (the QP holds rows at skin)."""
         H, A = self.rows(p, Q, data)
         return kkt_optimality(p, Q, H, A, 3.0 * self.skin)
 
     def init(self, model, path0, data) -> TaskPathState:
-        h = constraint_values(self.constraint, path0[1:-1], data)
-        d = model.theta.shape[-1]
+        h = constraint_values(self.constraint, with_midpoints(path0)[1:], data)
+        n = path0.shape[0]
         return TaskPathState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, path0.dtype), jnp.min(h), jnp.asarray(1.0, path0.dtype),
-                             jnp.zeros((path0.shape[0] - 2, d, d), path0.dtype))
+                             jnp.zeros((2 * n - 3, h.shape[-1]), path0.dtype))
 
     def step(self, model, s: TaskPathState, data) -> TaskPathState:
-        p0 = s.path
-        n = p0.shape[0]
-        Linv = inv_laplacian(n, p0.dtype)
-        p = p0
-        Q = frames(model, p)
-        G = s.held  # the held directions (of the last push: one constraint Jacobian per iteration), for both tangential moves
-        ell = path_length(p) / (n - 1)
-        smooth = tangential(Q[1:-1], (curvature(p, ell) - mean_curvature(p, ell)) * ell * ell)
-        p = p.at[1:-1].add(s.scale * self.gamma_smooth * self.slide(Q[1:-1], G, smooth))
-        g = tangential(Q[1:-1], 2.0 * (2.0 * p[1:-1] - p[:-2] - p[2:]))
-        sl = tangential(Q[1:-1], Linv @ self.slide(Q[1:-1], G, g))
-        p = p.at[1:-1].add(-clip_moves(s.scale * self.eta_length * sl, p))
-        p = stick_step(model, p, frames(model, p), Linv, self.eta_stick)
+        n = s.path.shape[0]
+        # retraction onto the learnt manifold first (the last accepted QP step left it to second order):
+        # a stick step along the normal space, then the anchor step onto the data
+        p = stick_step(model, s.path, frames(model, s.path), inv_laplacian(n, s.path.dtype), self.eta_stick)
         Q = frames(model, p)
         p = p.at[1:-1].add(clip_moves(self.eta_anchor * anchor_step(model, self.anchor, p[1:-1], Q[1:-1]), p))
-        # the push last: the iterate the loop stops at has just been made feasible
-        dq, held = self.push(p, frames(model, p), data)
-        p = p.at[1:-1].add(clip_moves(self.gamma * dq, p))
-        L0, L1 = path_length(p0), path_length(p)
-        h = constraint_values(self.constraint, with_midpoints(p)[1:], data)  # (the start is fixed)
-        worst = jnp.min(h)
-        # an iteration that lengthens a feasible path means the tangential steps and the push cycle
-        scale = jnp.where((L1 > L0 * (1 + self.tol)) & (s.worst >= -0.5 * self.skin), 0.5 * s.scale,
-                          jnp.minimum(1.0, 1.2 * s.scale))
-        return TaskPathState(p, s.it + 1, jnp.abs(L1 - L0) / jnp.maximum(L1, 1e-30), worst, scale, held)
+        Q = frames(model, p)
+        rows = self.linearise(p, Q, data)
+        # the trust region: Levenberg-Marquardt damping of the QP's Hessian, 4 (1 / scale - 1)
+        t, lam = self.qp_step(p, Q, rows, s.lam, self.damping + 4.0 * (1.0 / s.scale - 1.0))
+        L = jnp.maximum(path_length(p), jnp.finfo(p.dtype).tiny)
+        ell = L / (n - 1)
+        big = jnp.max(safe_norm(t))
+        q = p.at[1:-1].add(self.eta_length * jnp.einsum("iDd,id->iD", Q[1:-1], t))
+        hq = constraint_values(self.constraint, jnp.concatenate([q[1:-1], 0.5 * (q[1:] + q[:-1])]), data)
+        nu = 2.0 * jnp.max(lam * rows.inv) + ell  # an exact penalty: above the largest multiplier
+        accept = self.merit(q, hq, rows, nu) <= self.merit(p, rows.h, rows, nu)
+        path = jnp.where(accept, q, p)
+        worst = jnp.min(jnp.where(accept, hq, rows.h))
+        scale = jnp.where(accept, jnp.minimum(1.0, 2.0 * s.scale), 0.5 * s.scale)
+        change = self.eta_length * big * s.scale / L
+        return TaskPathState(path, s.it + 1, change, worst, scale, lam)
 
     def terminate(self, model, s: TaskPathState, data):
         moving = ((s.change > self.tol) & (s.scale > MIN_SCALE)) | (s.worst < -0.5 * self.skin)
