@@ -173,12 +173,16 @@ def test_task_space_success_is_optimal_and_a_forced_stall_is_stalled(cap_model, 
     good = f(cap_model, cap_start[0], TaskSpaceConstrained(ball), data)
     assert int(good.status) == sg.Status.SUCCESS and bool(good.converged)
     assert float(good.optimality) <= TaskSpaceConstrained(ball).optimality_tol
-    # tiny shorten steps and a loose rest test, one round: at rest after a few iterations, far from optimal
+    # tiny steps and a loose rest test, one round, from feasible detours far wider than the shortest:
+    # at rest after one iteration, far from optimal
+    from test_task_space import bent
+
+    wide = jnp.stack([bent(cap_start[0], 0.8), bent(cap_start[1], -0.8)])
     stall = TaskSpaceConstrained(ball, eta_length=1e-4, tol=0.5, respace=0)
-    one = f(cap_model, cap_start[0], stall, data)
+    one = f(cap_model, wide[0], stall, data)
     assert int(one.status) == sg.Status.STALLED and not bool(one.converged)
     assert float(one.optimality) > stall.optimality_tol
-    batch = jax.jit(jax.vmap(task_space_path, in_axes=(None, 0, None, None)))(cap_model, cap_start, stall, data)
+    batch = jax.jit(jax.vmap(task_space_path, in_axes=(None, 0, None, None)))(cap_model, wide, stall, data)
     assert np.all(np.asarray(batch.status) == sg.Status.STALLED) and not np.any(np.asarray(batch.converged))
     np.testing.assert_allclose(float(batch.optimality[0]), float(one.optimality), rtol=1e-5)
 

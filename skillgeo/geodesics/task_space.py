@@ -4,45 +4,58 @@ Algorithm 1 (section II-C) bends a path away from obstacle *points in joint spac
 states constraints in the world instead: the clearance of the robot's own collision geometry to a
 sphere or a box, its self-clearance, joint limits.  All of these are functions h(q) [K] of one pose
 (through the differentiable forward kinematics), feasible where h >= 0.  `TaskSpaceConstrained`
-keeps every interior point of a path feasible while the path stays a geodesic of the learnt
-manifold between fixed endpoints.  One iteration, interior points q_i:
+keeps every interior point of a path, and every segment midpoint, feasible while the path stays a
+geodesic of the learnt manifold between fixed endpoints.  It is a sequential quadratic programme
+(SQP) in the interior points' tangent coordinates.  One iteration, interior points q_i, i = 1..n-2:
 
-1. Curvature smoothing gamma_smooth s^2 P (C_i - Cbar) (as in Algorithm 1), spreading a local bend
-   (slid like the shorten step below: smoothing must not pull a held point into its constraint).
-2. Shorten: the Sobolev length step of section II-B, -eta_length P (2L)^{-1} P g_slid, where at a
-   point within 2 skin of a constraint the gradient g of err_length first loses its part along that
-   constraint's gradient (`slide`).  Its fixed points are the KKT points of the discrete energy under
-   the constraints (a held point slides along the boundary; equally spaced points on the shortest
-   feasible path); sliding the *preconditioned* step instead leaves non-optimal fixed points where
-   the push cancels an inward step (measured on the sphere: a detour 10% too long).  The band of
-   2 skin is a hysteresis: with the active set alone it flips and the path cycles with period 2.
-3. Stick and anchor: one preconditioned err_M step along the normal space and one step onto the data
-   (`skillgeo.geodesics.anchor`), so the path stays on the learnt manifold where the samples are.
-4. Push (last, so the iterate the loop stops at has just been made feasible), of the points and the
-   segment midpoints beside them (`push`).  With A_i = J_h(q_i) Q_i [K, d] (the constraint Jacobian
-   in tangent coordinates) and the
-   violations v_i = (skin - h(q_i))_+ on the active rows (h < skin), the damped Gauss-Newton move
-   in the tangent space, q_i <- q_i + Q_i t_i,  t_i = (A^T W A + mu I)^{-1} A^T W v  (W = active rows),
-   trust-region clipped to gamma x half the mean spacing (`path.clip_moves`).
+1. Retraction onto the learnt manifold (the last accepted step is tangential, so it left the manifold
+   to second order): one preconditioned err_M step along the normal space (`path.stick_step`) and
+   one step onto the data (`skillgeo.geodesics.anchor`).
+2. The QP.  With moves q_i + Q_i t_i (frames Q_i [D, d]) the discrete energy
+   E = sum_j ||q_{j+1} - q_j||^2 is exactly the quadratic E + g^T t + 1/2 t^T K t with
+   g_i = 2 Q_i^T (2 q_i - q_{i-1} - q_{i+1}) and K block tridiagonal, 4 I on the diagonal and
+   -2 Q_i^T Q_{i+1} beside it (SPD: the endpoints are fixed).  Every constraint row at every
+   interior point and every segment midpoint (the midpoints keep a chord from cutting a thin
+   obstacle) is linearised and normalised to unit gradient (`linearise`, `PathRows`):
+   c_r + u_r^T t >= 0, c_r = (h_r - skin) / |grad h_r| (a midpoint row moves with each of its ends
+   at half the rate).  The step solves
+       min_t 1/2 t^T (K + mu I) t + g^T t   s.t.  c + U t >= 0
+   by the method of multipliers (`qp_step`): `QP_ROUNDS` multiplier updates
+   lam <- (lam - rho (c + U t))_+, each after `QP_NEWTON` semi-smooth Newton steps on the augmented
+   Lagrangian, (K + mu I + rho U_W^T U_W) t = -g + U_W^T (lam_W - rho c_W) over its active rows
+   W = {lam - rho (c + U t) > 0}; rho = `RHO` x 4, the multipliers warm-started from the last
+   iteration.  The system is dense, (n-2) d square, assembled from d x d blocks in O(n K d^2);
+   one Cholesky factorisation per Newton step.  A fixed number of steps: jittable, vmappable,
+   the same work in every instance.
+3. Globalisation: mu = damping + 4 (1 / scale - 1) is a Levenberg-Marquardt trust region.  The step
+   q + Q t is accepted when it does not increase the l1 merit
+   phi = E + nu sum_r (skin - h_r)_+ / |grad h_r|,  nu = 2 max_r lam_r / |grad h_r| + mean spacing
+   (an exact penalty: above the largest multiplier), both ends evaluated with the normalisation
+   at the step's start; an accepted step doubles scale (at most 1), a rejected one halves it and
+   keeps the path.
 
-It stops once every constraint holds at every point (h >= -skin / 2) and an iteration changes the
-length by less than `tol` (relative) or the tangential steps have shrunk below `MIN_SCALE` (an
-iteration that lengthens a feasible path halves them, an accepted one grows them by 1.2: near
-active constraints the push and the tangential steps can otherwise cycle), or at max_iter.  `finish` certifies the result: SUCCESS only
-at rest with first-order optimality (`optimality`: `kkt_optimality` over the rows of `rows`, those within 3 skin
-epsilon-active, <= optimality_tol), min h >= 0 at every point and segment midpoint (`min_constraint`), off_manifold <=
-manifold_tol and finite values; else STALLED (at rest, not optimal: e.g. the safeguard shrank the steps to nothing),
-CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER (feasible but still moving) or NON_FINITE.
+At a fixed point t = 0, so g = U^T lam with lam >= 0 on the rows held at skin: the KKT conditions
+of the discrete energy, whose minimisers are equally spaced along the path and therefore KKT points
+of the polyline length too (`kkt_optimality`'s measure).  The Gauss-Newton Hessian K ignores the
+manifold's curvature (of order spacing^2 x curvature^2 against 4): near the solution the
+iteration converges like Newton's method once the held rows are found (measured on the sphere
+around a cap, r 0.3 and 0.5, four starts: 7-14 iterations over the three rounds of
+`task_space_path`, optimality 2e-5 to 5e-5, lengths within 0.03% of the analytic reference at
+r + skin).  The first-order heuristic this replaced (a slid Sobolev step, a damped push out of the
+constraints and a halving step size) crept: it rested at optimality 0.1-0.3 on the 7-DoF cup plan,
+and a restart from its own result shortened the path by 5-20%.
 
-The band and the tolerance (`OPTIMALITY_TOL`), measured on the sphere around a cap (tests/test_task_space.py, radii
-0.3 and 0.5, three bent starts): the push holds rows at skin and the slides act within 2 skin *before* the last push,
-which leaves held points up to ~2.1 skin off their constraint (band 2 skin: 0.10 on one such rest point, 3 skin: 0.02).
-The default rest points measure 1.3e-2 to 2.1e-2 at lengths within the analytic references at r and r + 2 skin;
-paths left 1.6% too long by tiny shorten steps 8.8e-2, forced stalls of one round 0.27 to 0.65.
+It stops once every row holds (h >= -skin / 2) and the QP step moves no point by more than `tol`
+x the length (relative), or the trust region has shrunk below `MIN_SCALE`, or at max_iter.
+`finish` certifies the result: SUCCESS only at rest with first-order optimality (`optimality`:
+`kkt_optimality` over the rows of `rows`, those within 3 skin epsilon-active, <= optimality_tol),
+min h >= 0 at every point and segment midpoint (`min_constraint`), off_manifold <= manifold_tol and
+finite values; else STALLED (at rest, not optimal), CONSTRAINT_VIOLATED, OFF_MANIFOLD, MAX_ITER
+(feasible but still moving) or NON_FINITE.
 
-Cost per iteration: 2n - 3 constraint Jacobians (jacfwd, K x D, at the interior points and the
-midpoints; the slides use the last push's) and 3 frame evaluations at n - 2 points,
-three d x d solves per point, the anchor's [n, N] distances.
+Cost per iteration: 2n - 3 constraint Jacobians (jacfwd, K x D) and as many constraint values (the
+trial point), 4 frame evaluations at n points (stick with its n - 1 midpoints, anchor, QP),
+QP_ROUNDS x QP_NEWTON Cholesky factorisations of size (n-2) d, the anchor's [n, N] distances.
 """
 
 from __future__ import annotations
@@ -142,24 +155,25 @@ def _row_points(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @partial(jax.tree_util.register_dataclass,
-         data_fields=["skin", "gamma", "gamma_smooth", "eta_length", "eta_stick", "eta_anchor", "damping", "tol",
-                      "manifold_tol", "optimality_tol", "anchor"],
+         data_fields=["skin", "eta_length", "eta_stick", "eta_anchor", "damping", "tol", "manifold_tol",
+                      "optimality_tol", "anchor"],
          meta_fields=["constraint", "max_iter", "respace"])
 @dataclasses.dataclass(frozen=True)
 class TaskSpaceConstrained:
-    """Constraints h(q) >= 0 on a path's interior points, on the learnt manifold (module docstring).
+    """Constraints h(q) >= 0 on a path's interior points and segment midpoints, on the learnt manifold
+    (the SQP of the module docstring).
 
     constraint: static, a hashable JAX function h(q [D], data) -> [K] (e.g. a module-level function);
     consts of `init` / `step`: its data (obstacles, margins, the robot's kinematics), a pytree.
-    Traced: skin (target margin of the push), gamma, gamma_smooth, eta_length, eta_stick, eta_anchor,
-    damping (mu of the push), tol (relative length change at rest), manifold_tol (<= 0: the default),
-    optimality_tol (the largest `optimality` of a SUCCESS), anchor (`anchored`).  y0 of `init`: the initial path [n, D] (endpoints kept).  Static: max_iter
-    (per round), respace (`task_space_path`'s re-spacing rounds)."""
+    Traced: skin (the QP's target margin: rows are held at h = skin), eta_length (fraction of the QP
+    step taken, (0, 1]), eta_stick, eta_anchor (the retraction's steps), damping (the smallest
+    Levenberg-Marquardt mu of the QP), tol (at rest: the QP step moves no point by more than tol x
+    the length), manifold_tol (<= 0: the default), optimality_tol (the largest `optimality` of a
+    SUCCESS), anchor (`anchored`).  y0 of `init`: the initial path [n, D] (endpoints kept).  Static:
+    max_iter (per round), respace (`task_space_path`'s re-spacing rounds)."""
 
     constraint: Callable
     skin: jax.Array | float = 0.005
-    gamma: jax.Array | float = 0.5
-    gamma_smooth: jax.Array | float = 0.2
     eta_length: jax.Array | float = 1.0
     eta_stick: jax.Array | float = 0.5
     eta_anchor: jax.Array | float = 1.0

@@ -173,11 +173,9 @@ def _task_jit(model, paths, data, solver):
 
 def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: float = 0.003,
                      lift: float = 0.012, slope: float = 0.4, slack: float = 0.001, skin: float = 0.003,
-                     max_iter: int = 400, gamma_smooth: float = 0.4):
+                     max_iter: int = 400):
     """Swings ``[B, n, 11]`` (on the swing manifold ``model``, endpoints kept) moved around the obstacles
-    through the FK (module docstring): a batched :class:`~skillgeo.geodesics.task_space.TaskPathResult`.
-    ``gamma_smooth`` 0.4 (the solver's default 0.2): measured on 16 post cases (gap 6 mm, margin
-    5 mm), 0.2 leaves 1-2 erratic paths that jump between via points and end OFF_MANIFOLD, 0.4 none."""
+    through the FK (module docstring): a batched :class:`~skillgeo.geodesics.task_space.TaskPathResult`."""
     dt = model.theta.dtype
     swing = jnp.asarray(swing, dt)
     B = swing.shape[0]
@@ -187,7 +185,7 @@ def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: 
                              ends[:, 0], ends[:, 1], full(lift), full(slope),
                              full(slack))
     solver = TaskSpaceConstrained(leg_constraint_left if leg == 0 else leg_constraint_right, skin=skin,
-                                  gamma_smooth=gamma_smooth, max_iter=int(max_iter))
+                                  max_iter=int(max_iter))
     solver = solver.anchored(model)
     return _task_jit(model, swing, data, solver)
 
