@@ -54,19 +54,24 @@ def bent(path, amount=0.1):
 
 
 @pytest.mark.parametrize("r", [0.3, 0.5])
-def test_detour_around_a_cap_matches_the_analytic_shortest_path(cap_model, run, r):
+@pytest.mark.parametrize("amount", [0.1, 0.0])  # 0: the geodesic through the ball's centre, a saddle
+def test_detour_around_a_cap_matches_the_analytic_shortest_path(cap_model, run, r, amount):
     g, f = run
     solver = TaskSpaceConstrained(ball)
-    res = f(cap_model, bent(g.path), solver, jnp.array([0.0, 0.0, 1.0, r]))
+    res = f(cap_model, bent(g.path, amount) if amount else g.path, solver, jnp.array([0.0, 0.0, 1.0, r]))
     assert int(res.status) == Status.SUCCESS, sg.explain(res.status)
+    # a KKT point, reached in a bounded number of SQP iterations (measured 7-14 over the three rounds;
+    # optimality 2e-5 to 5e-5, where the first-order solver this replaced rested at 1.3e-2 to 2.1e-2)
+    assert float(res.optimality) <= 1e-3 and int(res.iterations) <= 60, (float(res.optimality), int(res.iterations))
     p = np.asarray(res.path)
     dist = np.linalg.norm(p - [0, 0, 1], axis=1)
     assert dist.min() >= r - 1e-9 and float(res.min_constraint) >= 0
     assert np.abs(np.linalg.norm(p, axis=1) - 1).max() < 0.01  # on the sphere
-    # the path is held within [skin, 2 skin] of the constraint: between the references at r and r + 2 skin
-    lo, hi = cap_detour_length(RHO, np.pi, r), cap_detour_length(RHO, np.pi, r + 2 * solver.skin)
+    # the QP holds the rows at h = skin: the shortest path around the cap of chord radius r + skin
+    # (measured within 2.2e-4 relative, the learnt sphere's own error; truth from geometry)
+    ref = cap_detour_length(RHO, np.pi, r + solver.skin)
     L = float(res.length)
-    assert lo * 0.995 <= L <= hi * 1.01, (L, lo, hi)
+    assert abs(L - ref) <= 1e-3 * ref, (L, ref)
     assert float(res.off_manifold) <= 0.01
 
 
