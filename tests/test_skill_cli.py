@@ -177,9 +177,10 @@ def test_plan_queries_in_one_batch_equal_single_plans(skill, capsys):
     one = json.loads((skill / "one.json").read_text())
     batch0 = json.loads((skill / "batch" / "query0.json").read_text())
     assert batch0["status"] == one["status"] == "success"
-    # a segment at rest short of optimality (STALLED) depends on rounding: on this query the batch of 3
-    # and the single plan ran 95 and 134 iterations to lengths 1.26 and 1.00 (also before the KKT
-    # certificate, when both read SUCCESS); only certified-optimal plans must be the same path
-    if batch0["optimal"] and one["optimal"]:
-        np.testing.assert_allclose(np.loadtxt(skill / "batch" / "query0.csv", delimiter=",", skiprows=1),
-                                   np.loadtxt(skill / "one.csv", delimiter=",", skiprows=1), atol=1e-9)
+    # the segment around the sphere is certified optimal in both (SUCCESS, at a KKT point): before the SQP
+    # step the solver rested short of optimality (STALLED) here, the batch of 3 and the single plan after
+    # 95 and 134 iterations at lengths 1.26 and 1.00; now both reach the same KKT point
+    assert batch0["optimal"] and one["optimal"], (batch0["segment_status"], one["segment_status"])
+    np.testing.assert_allclose(batch0["length"], one["length"], rtol=1e-6)
+    np.testing.assert_allclose(np.loadtxt(skill / "batch" / "query0.csv", delimiter=",", skiprows=1),
+                               np.loadtxt(skill / "one.csv", delimiter=",", skiprows=1), atol=1e-6)

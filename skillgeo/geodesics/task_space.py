@@ -90,7 +90,7 @@ OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (TaskSpaceCon
 class TaskPathState(NamedTuple):
     path: jax.Array  # [n, D]
     it: jax.Array  # []
-    change: jax.Array  # [] the last QP step's largest point move relative to the length
+    change: jax.Array  # [] the last QP step's largest point move relative to the length, / scale
     worst: jax.Array  # [] min h over the interior points and the segment midpoints
     scale: jax.Array  # [] trust-region factor (halved by a rejected step, doubled by an accepted one)
     lam: jax.Array  # [2n-3, K] multipliers of the normalised rows (`linearise`), the QP's warm start
@@ -224,8 +224,8 @@ class TaskSpaceConstrained:
 
     def qp_step(self, p: jax.Array, Q: jax.Array, rows: PathRows, lam0: jax.Array, mu) -> tuple[jax.Array, jax.Array]:
         """(t [n-2, d], lam [2n-3, K]): the QP step of the interior points in their tangent coordinates
-        and the multipliers of the normalised rows, by `QP_ITERS` augmented-Lagrangian Newton steps
-        from the multipliers lam0 (module docstring)."""
+        and the multipliers of the normalised rows, by `QP_ROUNDS` x `QP_NEWTON` augmented-Lagrangian Newton
+        steps from the multipliers lam0 [2n-3, K], with Levenberg-Marquardt damping mu [] (module docstring)."""
         n, d = p.shape[0], Q.shape[-1]
         m = n - 2
         dt = p.dtype
@@ -309,7 +309,7 @@ class TaskSpaceConstrained:
         path = jnp.where(accept, q, p)
         worst = jnp.min(jnp.where(accept, hq, rows.h))
         scale = jnp.where(accept, jnp.minimum(1.0, 2.0 * s.scale), 0.5 * s.scale)
-        change = self.eta_length * big * s.scale / L
+        change = self.eta_length * big / (s.scale * L)  # ~ the undamped step (mu ~ 4 / scale)
         return TaskPathState(path, s.it + 1, change, worst, scale, lam)
 
     def terminate(self, model, s: TaskPathState, data):
