@@ -338,12 +338,12 @@ def task_space_path(model: TangentModel, path0: jax.Array, solver: TaskSpaceCons
     """Run `TaskSpaceConstrained` from path0 [n, D] with constraint data `data` (un-jitted kernel), then
     `solver.respace` more rounds, each from the last round's path resampled to equal arc length.
 
-    Why the rounds: the shorten step keeps the spacing that a start gives it, and a start through a
-    saddle (a straight path through an obstacle's centre) bunches the points where the push first
-    separated them (spacing 0.001-0.003 beside 0.12); the loop then stops at a stationary point of
-    the *discrete* problem 4-9% longer than the shortest detour (measured on the sphere around a cap
-    of radius 0.5, from six starts).  One or two re-spaced rounds reach it from every start (1.859
-    against 1.849-1.855 for the analytic paths at r and r + 2 skin).  The rounds are one
+    Why the rounds: the first-order solver that preceded the SQP kept the spacing a start gave it and,
+    from a start through a saddle (a straight path through an obstacle's centre), stopped at a
+    stationary point of the *discrete* problem 4-9% longer than the shortest detour; re-spaced rounds
+    reached it from every start.  The SQP's energy spaces the points by itself (on the cap it reaches
+    the same KKT point from the saddle and from bent starts); the rounds stay as a safeguard and cost
+    a few iterations each once the first has converged.  The rounds are one
     `lax.fori_loop` around one compiled solve; iterations add up over the rounds."""
     solver = solver.anchored(model)
     n = path0.shape[0]
