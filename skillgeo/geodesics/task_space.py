@@ -28,11 +28,13 @@ geodesic of the learnt manifold between fixed endpoints.  It is a sequential qua
    one Cholesky factorisation per Newton step.  A fixed number of steps: jittable, vmappable,
    the same work in every instance.
 3. Globalisation: mu = damping + 4 (1 / scale - 1) is a Levenberg-Marquardt trust region.  The step
-   q + Q t is accepted when it does not increase the l1 merit
-   phi = E + nu sum_r (skin - h_r)_+ / |grad h_r|,  nu = 2 max_r lam_r / |grad h_r| + mean spacing
-   (an exact penalty: above the largest multiplier), both ends evaluated with the normalisation
-   at the step's start; an accepted step doubles scale (at most 1), a rejected one halves it and
-   keeps the path.
+   q + Q t is accepted when it does not increase the augmented-Lagrangian merit
+   phi = E + sum_r psi(c_r, lam_r),  psi = -lam c + rho c^2 / 2 where rho c < lam, else -lam^2 / (2 rho),
+   with the QP's new multipliers and the normalisation at the step's start (`merit`); an exact QP step
+   is a descent direction of phi (its derivative is at most -t^T (K + mu I) t).  An accepted step
+   doubles scale (at most 1), a rejected one halves it and keeps the path.  (An l1 merit
+   E + nu sum (skin - h)_+ rejected the full steps near the solution on the cup plan, the Maratos
+   effect of the clearances' curvature: one start took 333 iterations, 28 with this merit.)
 
 At a fixed point t = 0, so g = U^T lam with lam >= 0 on the rows held at skin: the KKT conditions
 of the discrete energy, whose minimisers are equally spaced along the path and therefore KKT points
@@ -269,12 +271,15 @@ class TaskSpaceConstrained:
         t, lam = jax.lax.fori_loop(0, QP_ROUNDS, round_, (jnp.zeros(m * d, dt), jnp.where(use, lam0, 0.0)))
         return t.reshape(m, d), lam
 
-    def merit(self, p: jax.Array, h: jax.Array, rows: PathRows, nu) -> jax.Array:
-        """[] the l1 merit sum ||q_{j+1} - q_j||^2 + nu sum (skin - h)_+ / |grad| of path p [n, D] with row
-        values h [2n-3, K] (`linearise`'s order), the normalisation of `rows` (frozen at the step's start)."""
-        v = jnp.where(rows.inv > 0, jnp.maximum(self.skin - h, 0.0) * rows.inv, 0.0)
-        v = jnp.where(jnp.isnan(h), jnp.inf, v)
-        return jnp.sum(jnp.diff(p, axis=0) ** 2) + nu * jnp.sum(v)
+    def merit(self, p: jax.Array, h: jax.Array, rows: PathRows, lam: jax.Array) -> jax.Array:
+        """[] the augmented-Lagrangian merit E + sum_r psi(c_r, lam_r) of path p [n, D] with row values
+        h [2n-3, K] (`linearise`'s order), c_r = (h_r - skin) / |grad h_r| normalised as in `rows`
+        (frozen at the step's start), multipliers lam [2n-3, K] (module docstring)."""
+        rho = RHO * 4.0
+        c = jnp.where(rows.use, (h - self.skin) * rows.inv, 0.0)
+        psi = jnp.where(rho * c < lam, -lam * c + 0.5 * rho * c * c, -0.5 * lam * lam / rho)
+        psi = jnp.where(jnp.isnan(h), jnp.inf, jnp.where(rows.use, psi, 0.0))
+        return jnp.sum(jnp.diff(p, axis=0) ** 2) + jnp.sum(psi)
 
     def optimality(self, p: jax.Array, Q: jax.Array, data) -> jax.Array:
         """[] `kkt_optimality` of path p [n, D] (frames Q [n, D, d]) over its `rows`, the rows within
@@ -300,12 +305,10 @@ class TaskSpaceConstrained:
         # the trust region: Levenberg-Marquardt damping of the QP's Hessian, 4 (1 / scale - 1)
         t, lam = self.qp_step(p, Q, rows, s.lam, self.damping + 4.0 * (1.0 / s.scale - 1.0))
         L = jnp.maximum(path_length(p), jnp.finfo(p.dtype).tiny)
-        ell = L / (n - 1)
         big = jnp.max(safe_norm(t))
         q = p.at[1:-1].add(self.eta_length * jnp.einsum("iDd,id->iD", Q[1:-1], t))
         hq = constraint_values(self.constraint, jnp.concatenate([q[1:-1], 0.5 * (q[1:] + q[:-1])]), data)
-        nu = 2.0 * jnp.max(lam * rows.inv) + ell  # an exact penalty: above the largest multiplier
-        accept = self.merit(q, hq, rows, nu) <= self.merit(p, rows.h, rows, nu)
+        accept = self.merit(q, hq, rows, lam) <= self.merit(p, rows.h, rows, lam)
         path = jnp.where(accept, q, p)
         worst = jnp.min(jnp.where(accept, hq, rows.h))
         scale = jnp.where(accept, jnp.minimum(1.0, 2.0 * s.scale), 0.5 * s.scale)
