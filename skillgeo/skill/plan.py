@@ -19,8 +19,9 @@ skill.  Whether each segment is also a *shortest* feasible path is a separate ce
 `segment_status` SUCCESS (at rest at first-order KKT optimality, `segment_optimality` <= the
 solver's optimality_tol) or STALLED (at rest, feasible and on the skill, short of optimality: the
 solver's steps shrank to nothing), and `optimal` says whether every segment is SUCCESS (measured on 16
-cup requests of benchmarks/bench_plan_batch.py, float64: every one of the 80 segment starts SUCCESS,
-optimality <= 0.013, and a restart from the results shortens none; the first-order solver before the
+cup requests of benchmarks/bench_plan_batch.py, float64, the SQP with an l1 merit: every one of the 80
+segment starts SUCCESS, optimality <= 0.013, and a restart from the results shortens none; with the
+augmented-Lagrangian merit since, the 20 starts of the first 4 likewise in float64 and float32; the first-order solver before the
 SQP step left 79 of them STALLED at optimality 0.24 median, restarts shortening them by up to 6%).  A segment in any
 other state (MAX_ITER, a violated constraint, off the skill) fails the plan.
 """
