@@ -24,7 +24,10 @@ by each feature, gives the tangent space T_k at every centre; restart r starts
 from Theta_k = P_{T_k} B_r, a random global frame B_r [D, d] projected on every
 local tangent space, so its bases are already aligned between neighbouring
 centres (plain ALS from unaligned random Theta crawls: the gauge between centres
-is a slow mode).  Restarts run in parallel (`als_restarts`) and the one with the
+is a slow mode).  With `FitOptions(init="synchronized")` the first restart starts instead
+from frames synchronized between the centres (`skillgeo.manifold.synchronize`): the projected
+frame is singular somewhere on any surface whose tangent planes turn by more than 180 degrees,
+and that defect survives the alternation.  Restarts run in parallel (`als_restarts`) and the one with the
 lowest final L is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving).  All restarts run together with the edge sums streamed in
@@ -53,6 +56,7 @@ from skillgeo.manifold.alternation import ALSState, als_batched, centre_sums, lo
 from skillgeo.manifold.features import choose_centres, rbf_features
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
+from skillgeo.manifold.synchronize import polar, synchronized_frames
 
 __all__ = [
     "fit",
@@ -77,6 +81,13 @@ class FitOptions:
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
+    init: "projected" (default): every restart from a random global frame projected on the
+      centres' local PCA planes; "synchronized": restart 0 from the synchronized local PCA frames
+      (`skillgeo.manifold.synchronize`, one more (f d) x (f d) eigendecomposition), the others
+      projected.  The lowest objective is kept either way.  On a cylinder wrapped 3/4 of a turn
+      (600 samples, 40 RBFs) it brings the largest held-out tangent error 1 sample spacing inside
+      the boundary from 27.6 to 0.3 degrees (20 RBFs: 70 to 11); where the synchronized start
+      does not win (a torus patch), the model is the projected one.
     """
 
     lam_eps: float = 1e-3
@@ -87,6 +98,7 @@ class FitOptions:
     stop: str = "objective"
     tol_tangent: float = 1e-4
     chunk: int = 8192
+    init: str = "projected"
 
 
 def eps_step(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps) -> jax.Array:
@@ -161,13 +173,18 @@ def centre_residuals(theta, eps, Phi, Delta, chunk: int | None = None) -> jax.Ar
 als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
 
 
-def _initial_theta(B, Phi, Delta, dim, chunk):
-    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]."""
+def _initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
+    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]
+    (init "synchronized": restart 0 from the synchronized frames, turned to B_0 as a whole)."""
     C = local_scatter(Phi, Delta, chunk)  # [f, D, D] feature-weighted scatter per centre
     _, U = jnp.linalg.eigh(C)
     U = U[:, :, -dim:]  # [f, D, d] top-d local principal directions
     P = jnp.einsum("kDd,kFd->kDF", U, U)
-    return jnp.einsum("kDF,rFd->rkDd", P, B)
+    theta = jnp.einsum("kDF,rFd->rkDd", P, B)
+    if init == "synchronized":
+        F = synchronized_frames(U, Phi.T @ Phi)  # overlap of the centres' features over the edges
+        theta = theta.at[0].set(F @ polar(jnp.einsum("kDa,Db->ab", F, B[0])))
+    return theta
 
 
 def _random_frames(key, restarts, D, dim):
@@ -282,6 +299,8 @@ def _validate_options(options, width, width_scale, normalized, store_paths):
         _positive_float(getattr(options, name), f"options.{name}", allow_zero=True)
     if not _is_int(options.max_iter) or options.max_iter < 1:
         raise ValueError(f"options.max_iter: must be a positive integer, got {options.max_iter!r}")
+    if options.init not in ("projected", "synchronized"):
+        raise ValueError(f"options.init: expected 'projected' or 'synchronized', got {options.init!r}")
     if options.stop not in ("objective", "tangent"):
         raise ValueError(f"options.stop: expected 'objective' or 'tangent', got {options.stop!r}")
     if not _is_int(options.chunk) or options.chunk < 512 or options.chunk % 512:
@@ -376,7 +395,7 @@ def fit(
         pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
         Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
         f = Phi.shape[1]
-        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim, chunk)
+        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
         Phi_centres = vfeat(cj)  # [f, f] features of the centres (the "tangent" stopping rule)
         W = _whitening(Phi)
         T = None if W is None else W[0]
