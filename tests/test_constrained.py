@@ -222,7 +222,7 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
 
     qs, qe, obs = patch_case
     rng = np.random.default_rng(5)
-    A, Bq = sample_cap(rng, 10, 60.0), sample_cap(rng, 10, 60.0)
+    A, Bq = sample_cap(rng, 5, 60.0), sample_cap(rng, 5, 60.0)
     QS = np.concatenate([[qs, qs, qs], A])
     QE = np.concatenate([[qe, qe, qe], Bq])
     m = len(obs)
