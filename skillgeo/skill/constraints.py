@@ -75,11 +75,18 @@ def constraint_data(robot, spheres=None, boxes=None, margin: float = 0.0, self_m
     dt = jnp.asarray(0.0).dtype if dtype is None else dtype
     sp = np.zeros((0, 4)) if spheres is None or len(spheres) == 0 else np.asarray(spheres, float).reshape(-1, 4)
     bx = np.zeros((0, 6)) if boxes is None or len(boxes) == 0 else np.asarray(boxes, float).reshape(-1, 6)
-    cast = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, t)  # noqa: E731
-    data = RobotConstraints(cast(robot.kin), cast(robot.col), jnp.asarray(sp, dt), jnp.asarray(bx, dt),
-                            jnp.asarray(margin, dt), jnp.asarray(self_margin, dt),
-                            jnp.asarray(robot.lower, dt), jnp.asarray(robot.upper, dt))
-    q0 = jnp.zeros(len(robot.joint_names), dt)
-    n_self = int(self_distances(data.kin, data.col, q0).shape[0])
-    n_geoms = int(sphere_distances(data.kin, data.col, q0, jnp.zeros((1, 4), dt)).shape[0])
+    key = (robot, jnp.dtype(dt).name)
+    if key not in _ROBOT_PARTS:  # the robot's arrays cast once and its row counts (shapes only, jax.eval_shape)
+        cast = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, t)  # noqa: E731
+        kin, col = cast(robot.kin), cast(robot.col)
+        q0 = jax.ShapeDtypeStruct((len(robot.joint_names),), dt)
+        n_self = jax.eval_shape(lambda q: self_distances(kin, col, q), q0).shape[0]
+        n_geoms = jax.eval_shape(lambda q: sphere_distances(kin, col, q, jnp.zeros((1, 4), dt)), q0).shape[0]
+        _ROBOT_PARTS[key] = (kin, col, jnp.asarray(robot.lower, dt), jnp.asarray(robot.upper, dt), int(n_geoms), int(n_self))
+    kin, col, lower, upper, n_geoms, n_self = _ROBOT_PARTS[key]
+    data = RobotConstraints(kin, col, jnp.asarray(sp, dt), jnp.asarray(bx, dt), jnp.asarray(margin, dt),
+                            jnp.asarray(self_margin, dt), lower, upper)
     return data, ConstraintLayout(n_geoms, len(sp), len(bx), n_self, len(robot.joint_names))
+
+
+_ROBOT_PARTS: dict = {}  # (robot, dtype) -> (kin, col, lower, upper, collision geoms, self pairs)
