@@ -24,7 +24,7 @@ by each feature, gives the tangent space T_k at every centre; restart r starts
 from Theta_k = P_{T_k} B_r, a random global frame B_r [D, d] projected on every
 local tangent space, so its bases are already aligned between neighbouring
 centres (plain ALS from unaligned random Theta crawls: the gauge between centres
-is a slow mode).  With `FitOptions(init="synchronized")` (the default) the first restart starts instead
+is a slow mode).  With `FitOptions(init="synchronized")` the first restart starts instead
 from frames synchronized between the centres (`skillgeo.manifold.synchronize`): the projected
 frame is singular somewhere on any surface whose tangent planes turn by more than 180 degrees,
 and that defect survives the alternation.  Restarts run in parallel (`als_restarts`) and the one with the
@@ -81,10 +81,10 @@ class FitOptions:
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
-    init: "synchronized" (default): restart 0 from the synchronized local PCA frames
+    init: "projected" (default): every restart from a random global frame projected on the
+      centres' local PCA planes; "synchronized": restart 0 from the synchronized local PCA frames
       (`skillgeo.manifold.synchronize`, one more (f d) x (f d) eigendecomposition), the others
-      projected; "projected" (before 2026-12-24): every restart from a random global frame
-      projected on the centres' local PCA planes.  The lowest objective is kept either way.  On a cylinder wrapped 3/4 of a turn
+      projected.  The lowest objective is kept either way.  On a cylinder wrapped 3/4 of a turn
       (600 samples, 40 RBFs) it brings the largest held-out tangent error 1 sample spacing inside
       the boundary from 27.6 to 0.3 degrees (20 RBFs: 70 to 11); where the synchronized start
       does not win (a torus patch), the model is the projected one.
@@ -98,7 +98,7 @@ class FitOptions:
     stop: str = "objective"
     tol_tangent: float = 1e-4
     chunk: int = 8192
-    init: str = "synchronized"
+    init: str = "projected"
 
 
 def eps_step(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps) -> jax.Array:
