@@ -87,7 +87,9 @@ class FitOptions:
       projected.  The lowest objective is kept either way.  On a cylinder wrapped 3/4 of a turn
       (600 samples, 40 RBFs) it brings the largest held-out tangent error 1 sample spacing inside
       the boundary from 27.6 to 0.3 degrees (20 RBFs: 70 to 11); where the synchronized start
-      does not win (a torus patch), the model is the projected one.
+      does not win (a torus patch), the model is the projected one.  Not the default: on a swiss
+      roll (1000 samples, 40 RBFs) it wins on the objective yet leaves an 87 degree held-out spike
+      (projected: 2.6), so the objective alone does not rank starts by their worst tangent.
     """
 
     lam_eps: float = 1e-3
