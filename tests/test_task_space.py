@@ -96,3 +96,24 @@ def test_batched_equals_single(cap_model, run):
         one = f(cap_model, g.path, TaskSpaceConstrained(ball), cs[k])
         np.testing.assert_allclose(np.asarray(batched.path[k]), np.asarray(one.path), atol=1e-10)
         assert int(batched.status[k]) == int(one.status)
+
+
+def test_a_stalled_length_is_rest_and_success_still_needs_optimality(cap_model, run):
+    """The length-stall rule (`STALL_TOL` for `STALL_ITERS` steps, on a feasible path) stops the solver
+    but certifies nothing by itself: `finish` gives SUCCESS to the converged detour and STALLED to the
+    bent start (not first-order optimal), both marked as stalled with a QP step far above tol."""
+    from skillgeo.geodesics.task_space import STALL_ITERS
+
+    g, f = run
+    c = jnp.array([0.0, 0.0, 1.0, 0.3])
+    ts = TaskSpaceConstrained(ball).anchored(cap_model)
+    done = f(cap_model, bent(g.path), ts, c)
+    assert int(done.status) == Status.SUCCESS
+    for path, want in ((done.path, Status.SUCCESS), (bent(g.path, 0.4), Status.STALLED)):
+        s = ts.init(cap_model, path, c)
+        assert float(s.worst) >= 0
+        s = s._replace(change=jnp.asarray(1.0), stall=jnp.asarray(STALL_ITERS))
+        assert bool(ts.at_rest(s)) and bool(ts.terminate(cap_model, s._replace(it=jnp.asarray(1)), c))
+        assert not bool(ts.at_rest(s._replace(stall=jnp.asarray(STALL_ITERS - 1))))
+        assert not bool(ts.at_rest(s._replace(worst=jnp.asarray(-ts.skin))))  # infeasible: never at rest by the stall
+        assert int(ts.finish(cap_model, s, c).status) == want

@@ -23,7 +23,9 @@
 
 Phase 4, measured on bench_core's 128 pairs (n_points 20, float32, CPU): without it 33 SUCCESS and 59
 STALLED (Algorithm 1's rest points are not length-optimal), with it 67 SUCCESS and 27 STALLED; it
-shortens 60 paths (median 6.5%, at most 28%) and takes the median iterations 7 -> 20.5.
+shortens 60 paths (median 6.5%, at most 28%) and takes the median iterations 7 -> 20.5.  With the SQP's length-stall
+rule (`task_space.STALL_TOL`) the polish stops where its QP step and the retraction balance instead of at its
+cap: bench_core's batch of 64, 164 -> 75 ms per path, the same statuses (48 SUCCESS), mean length 2.3583 -> 2.3584.
 (`differentiable=True` skips it: the gradient is Algorithm 1's.)
 
 Measured on the arm experiment (20 random cases): Algorithm 1 alone cleared 17/20 and ran to its

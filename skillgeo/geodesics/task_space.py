@@ -48,7 +48,8 @@ constraints and a halving step size) crept: it rested at optimality 0.1-0.3 on t
 and a restart from its own result shortened the path by 5-20%.
 
 It stops once every row holds (h >= -skin / 2) and the QP step moves no point by more than `tol`
-x the length (relative), or the trust region has shrunk below `MIN_SCALE`, or at max_iter.
+x the length (relative), or the trust region has shrunk below `MIN_SCALE`, or the length has stalled
+(`STALL_TOL`, `STALL_ITERS`: the QP step and the retraction balance), or at max_iter.
 `finish` certifies the result: SUCCESS only at rest with first-order optimality (`optimality`:
 `kkt_optimality` over the rows of `rows`, those within 3 skin epsilon-active, <= optimality_tol),
 min h >= 0 at every point and segment midpoint (`min_constraint`), off_manifold <= manifold_tol and
@@ -86,6 +87,13 @@ MIN_SCALE = 1e-3  # the tangential steps shrunk below this factor: the feasible 
 QP_ROUNDS = 4  # augmented-Lagrangian multiplier updates of one QP solve
 QP_NEWTON = 3  # Newton steps on the augmented Lagrangian per multiplier update
 RHO = 1e2  # the QP's penalty, relative to the energy Hessian's diagonal 4
+# at rest also when a feasible path's length changed by <= STALL_TOL (relative) in STALL_ITERS steps in a row:
+# the learnt tangent planes are not exactly tangent to the data's surface, so the QP's tangential step and
+# the retraction onto the data can balance with a step of a fixed small size (bench_core's constrained batch,
+# float32: 31 of 35 polished paths kept a QP step of ~5e-4 x the length, the length fixed to 1e-6, until
+# the iteration cap)
+STALL_TOL = 1e-5
+STALL_ITERS = 3
 OPTIMALITY_TOL = 5e-2  # the largest `kkt_optimality` of a SUCCESS (TaskSpaceConstrained.optimality_tol)
 
 
@@ -96,6 +104,8 @@ class TaskPathState(NamedTuple):
     worst: jax.Array  # [] min h over the interior points and the segment midpoints
     scale: jax.Array  # [] trust-region factor (halved by a rejected step, doubled by an accepted one)
     lam: jax.Array  # [2n-3, K] multipliers of the normalised rows (`linearise`), the QP's warm start
+    length: jax.Array  # [] path length after the last step
+    stall: jax.Array  # [] consecutive steps that changed the length by <= STALL_TOL (relative)
 
 
 @partial(jax.tree_util.register_dataclass,
@@ -232,24 +242,28 @@ class TaskSpaceConstrained:
         m = n - 2
         dt = p.dtype
         il, ir = _row_points(n)
-        SL = jnp.asarray(np.eye(n)[il][:, 1:-1], dt)  # [2n-3, n-2] one-hot of the row's interior point
-        SR = jnp.asarray(np.eye(n)[ir][:, 1:-1], dt)
         Qi = Q[1:-1]
         # energy sum_j ||d_j + Q_{j+1} t_{j+1} - Q_j t_j||^2: gradient 2 Q_i^T (2 q_i - q_{i-1} - q_{i+1}),
         # Hessian blocks 4 I (+ damping) on the diagonal, -2 Q_i^T Q_{i+1} beside it
         g = 2.0 * jnp.einsum("iDd,iD->id", Qi, 2.0 * p[1:-1] - p[:-2] - p[2:]).reshape(-1)
         off = -2.0 * jnp.einsum("iDd,iDe->ide", Qi[:-1], Qi[1:])  # [m-1, d, d]
-        up = jnp.asarray(np.eye(m, k=1), dt)
-        Kb = (jnp.einsum("ij,de->ijde", jnp.eye(m, dtype=dt), (4.0 + mu) * jnp.eye(d, dtype=dt))
-              + jnp.einsum("ij,ide->ijde", up, jnp.pad(off, ((0, 1), (0, 0), (0, 0))))
-              + jnp.einsum("ji,jed->ijde", up, jnp.pad(off, ((0, 1), (0, 0), (0, 0)))))
-        Kmat = Kb.transpose(0, 2, 1, 3).reshape(m * d, m * d)
         UL, UR, c, use = rows.UL, rows.UR, rows.c, rows.use
         rho = RHO * 4.0
+        # rows r < m are interior point r's own (UR = 0); row m + j is segment j's midpoint, whose left
+        # end is interior point j - 1 (j >= 1; UL = 0 at j = 0) and right end interior point j (j <= m - 1;
+        # UR = 0 at j = m).  The QP's matrices are block tridiagonal in the interior points: a block
+        # collects at most three rows, placed directly (no products with one-hot selectors).
+
+        def gather(t):  # [m, d] -> ([2n-3, d], [2n-3, d]): each row's left / right point's move (0: an endpoint)
+            tp = jnp.concatenate([jnp.zeros((1, d), dt), t, jnp.zeros((1, d), dt)])
+            return tp[il], tp[ir]
 
         def apply(t):  # [m*d] -> [2n-3, K] A t
-            T = t.reshape(m, d)
-            return jnp.einsum("rkd,rd->rk", UL, SL @ T) + jnp.einsum("rkd,rd->rk", UR, SR @ T)
+            TL, TR = gather(t.reshape(m, d))
+            return jnp.einsum("rkd,rd->rk", UL, TL) + jnp.einsum("rkd,rd->rk", UR, TR)
+
+        def scatter(vl, vr):  # rows' left / right parts [2n-3, d] -> per interior point [m, d]
+            return vl[:m] + vl[m + 1:] + vr[m:-1]
 
         def newton(_, carry):  # the AL's minimiser in t for fixed multipliers (piecewise quadratic)
             t, lam = carry
@@ -258,10 +272,14 @@ class TaskSpaceConstrained:
             BLL = jnp.einsum("rk,rkd,rke->rde", w, UL, UL)
             BRR = jnp.einsum("rk,rkd,rke->rde", w, UR, UR)
             BLR = jnp.einsum("rk,rkd,rke->rde", w, UL, UR)
-            M = (jnp.einsum("ri,rde,rj->ijde", SL, BLL, SL) + jnp.einsum("ri,rde,rj->ijde", SR, BRR, SR)
-                 + jnp.einsum("ri,rde,rj->ijde", SL, BLR, SR) + jnp.einsum("ri,red,rj->ijde", SR, BLR, SL))
-            rhs = -g + (SL.T @ jnp.einsum("rk,rkd->rd", y, UL) + SR.T @ jnp.einsum("rk,rkd->rd", y, UR)).reshape(-1)
-            H = Kmat + M.transpose(0, 2, 1, 3).reshape(m * d, m * d)
+            diag = (BLL[:m] + BLL[m + 1:]) + BRR[m:-1] + (4.0 + mu) * jnp.eye(d, dtype=dt)  # [m, d, d]
+            upper = off + BLR[m + 1:-1]  # [m-1, d, d] block (i, i + 1)
+            H = jnp.zeros((m, m, d, d), dt)
+            ii = np.arange(m)
+            H = H.at[ii, ii].set(diag).at[ii[:-1], ii[1:]].set(upper)
+            H = H.at[ii[1:], ii[:-1]].set(jnp.swapaxes(upper, 1, 2))
+            rhs = -g + scatter(jnp.einsum("rk,rkd->rd", y, UL), jnp.einsum("rk,rkd->rd", y, UR)).reshape(-1)
+            H = H.transpose(0, 2, 1, 3).reshape(m * d, m * d)
             return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), rhs), lam
 
         def round_(_, carry):
@@ -291,7 +309,7 @@ class TaskSpaceConstrained:
         h = constraint_values(self.constraint, with_midpoints(path0)[1:], data)
         n = path0.shape[0]
         return TaskPathState(path0, jnp.asarray(0), jnp.asarray(jnp.inf, path0.dtype), jnp.min(h), jnp.asarray(1.0, path0.dtype),
-                             jnp.zeros((2 * n - 3, h.shape[-1]), path0.dtype))
+                             jnp.zeros((2 * n - 3, h.shape[-1]), path0.dtype), path_length(path0), jnp.asarray(0))
 
     def step(self, model, s: TaskPathState, data) -> TaskPathState:
         n = s.path.shape[0]
@@ -313,10 +331,18 @@ class TaskSpaceConstrained:
         worst = jnp.min(jnp.where(accept, hq, rows.h))
         scale = jnp.where(accept, jnp.minimum(1.0, 2.0 * s.scale), 0.5 * s.scale)
         change = self.eta_length * big / (s.scale * L)  # ~ the undamped step (mu ~ 4 / scale)
-        return TaskPathState(path, s.it + 1, change, worst, scale, lam)
+        length = path_length(path)
+        stall = jnp.where(jnp.abs(length - s.length) <= STALL_TOL * length, s.stall + 1, 0)
+        return TaskPathState(path, s.it + 1, change, worst, scale, lam, length, stall)
+
+    def at_rest(self, s: TaskPathState) -> jax.Array:
+        """[] the QP step is below tol, the trust region has shrunk below `MIN_SCALE`, or the length has
+        stalled (`STALL_TOL`) on a feasible path (min h >= -skin / 2)."""
+        stalled = (s.stall >= STALL_ITERS) & (s.worst >= -0.5 * self.skin)
+        return (s.change <= self.tol) | (s.scale <= MIN_SCALE) | stalled
 
     def terminate(self, model, s: TaskPathState, data):
-        moving = ((s.change > self.tol) & (s.scale > MIN_SCALE)) | (s.worst < -0.5 * self.skin)
+        moving = ~self.at_rest(s) | (s.worst < -0.5 * self.skin)
         return ~((s.it < self.max_iter) & moving & jnp.isfinite(s.worst))
 
     def finish(self, model, s: TaskPathState, data) -> TaskPathResult:
@@ -328,7 +354,7 @@ class TaskSpaceConstrained:
         err, off, _ = path_certificates(model, self.anchor, p, Q, Qm)
         opt = self.optimality(p, Q, data)
         tol_m = manifold_tolerance(self.manifold_tol, self.anchor)
-        rest = (s.change <= self.tol) | (s.scale <= MIN_SCALE)
+        rest = self.at_rest(s)
         status = jnp.where(rest, jnp.where(opt <= self.optimality_tol, Status.SUCCESS, Status.STALLED), Status.MAX_ITER)
         status = jnp.where(off > tol_m, Status.OFF_MANIFOLD, status)
         status = jnp.where(worst < 0, Status.CONSTRAINT_VIOLATED, status)
