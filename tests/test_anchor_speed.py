@@ -100,8 +100,8 @@ def test_whole_spacing_clip_reaches_the_half_spacing_result(cap_model, cap_pairs
     """The geodesic's shorten clip (a whole mean spacing) against half of one: the same statuses and
     lengths (1e-4), and no more iterations on the batch."""
     P, Q = (jnp.asarray(a[:12]) for a in cap_pairs)
-    run = jax.jit(lambda clip: sg.geodesics.geodesic_paths(cap_model, P, Q, StickShorten(shorten_clip=clip), n_points=32))
-    whole, half = run(1.0), run(0.5)
+    run = jax.jit(lambda mod, clip: sg.geodesics.geodesic_paths(mod, P, Q, StickShorten(shorten_clip=clip), n_points=32))
+    whole, half = run(cap_model, 1.0), run(cap_model, 0.5)
     np.testing.assert_array_equal(np.asarray(whole.status), np.asarray(half.status))
     ok = np.asarray(whole.converged)
     assert ok.mean() >= 0.9

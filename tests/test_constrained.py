@@ -233,13 +233,13 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     O[3, :] = QS[3]  # infeasible: the start inside the clearance
     method = ConstrainedGeodesic(algorithm1=Algorithm1(max_iter=300), n_points=24)
     B = len(QS)
-    batched = jax.jit(lambda *a: constrained_paths(cap_model, *a, method, sizes=(B, 4)))  # one program, as users run it
-    batch = batched(jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M))  # stages (B, 4): one hand-on
+    batched = jax.jit(lambda mod, *a: constrained_paths(mod, *a, method, sizes=(B, 4)))  # one program, as users run it
+    batch = batched(cap_model, jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M))  # stages (B, 4): one hand-on
     assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
     assert int(batch.status[3]) == sg.Status.ENDPOINT_IN_CLEARANCE
-    single = jax.jit(lambda *a: constrained_path(cap_model, *a, method))
+    single = jax.jit(lambda mod, *a: constrained_path(mod, *a, method))
     for i in range(B):
-        one = single(jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]))
+        one = single(cap_model, jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]))
         for f in ("iterations", "status", "detour", "constraint_ok"):
             assert bool(getattr(batch, f)[i] == getattr(one, f)), (i, f)
         np.testing.assert_allclose(np.asarray(batch.path[i]), np.asarray(one.path), rtol=0, atol=1e-9)

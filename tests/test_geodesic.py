@@ -111,7 +111,7 @@ def test_nan_inside_jit_is_a_status(cap_model):
 
     q = jnp.array([[0.0, 0.0, 1.0], [jnp.nan, 0.0, 1.0]])
     qe = jnp.array([[0.3, 0.0, 0.95], [0.3, 0.0, 0.95]])
-    r = jax.jit(lambda a, b: geodesic_paths(cap_model, a, b))(q, qe)  # the kernel under a user's jit
+    r = jax.jit(lambda mod, a, b: geodesic_paths(mod, a, b))(cap_model, q, qe)  # the kernel under a user's jit
     assert int(r.status[1]) == sg.Status.NON_FINITE and int(r.status[0]) != sg.Status.NON_FINITE
 
 
@@ -152,10 +152,10 @@ def test_staged_batch_equals_per_path_loops(cap_model, cap_pairs):
     from skillgeo.geodesics import StickShorten, geodesic_path, geodesic_paths
 
     P, Q = (jnp.asarray(a) for a in cap_pairs)
-    staged = jax.jit(lambda a, b: geodesic_paths(cap_model, a, b, StickShorten(), n_points=32, sizes=(40, 6)))(P, Q)
-    single = jax.jit(lambda a, b: geodesic_path(cap_model, a, b, StickShorten(), n_points=32))
+    staged = jax.jit(lambda mod, a, b: geodesic_paths(mod, a, b, StickShorten(), n_points=32, sizes=(40, 6)))(cap_model, P, Q)
+    single = jax.jit(lambda mod, a, b: geodesic_path(mod, a, b, StickShorten(), n_points=32))
     for i in range(len(P)):
-        one = single(P[i], Q[i])
+        one = single(cap_model, P[i], Q[i])
         assert int(staged.iterations[i]) == int(one.iterations)
         assert int(staged.status[i]) == int(one.status)
         np.testing.assert_allclose(np.asarray(staged.path[i]), np.asarray(one.path), rtol=0, atol=1e-10)

@@ -205,9 +205,9 @@ def test_algorithm1_rest_without_optimality_is_stalled(cap_model, polish):
     mask = jnp.ones(len(obs), bool)
     frozen = Algorithm1(gamma=1e-6, gamma_smooth=1e-6, eta_stick=1e-6, eta_anchor=1e-6)
     method = ConstrainedGeodesic(algorithm1=frozen, n_points=24, polish_iter=polish)
-    one = jax.jit(lambda *a: constrained_path(cap_model, *a, method))(jnp.asarray(qs), jnp.asarray(qe), obs, mask)
-    batch = jax.jit(lambda *a: constrained_paths(cap_model, *a, method))(
-        jnp.asarray([qs, qe]), jnp.asarray([qe, qs]), jnp.stack([obs, obs]), jnp.stack([mask, mask]))
+    one = jax.jit(lambda mod, *a: constrained_path(mod, *a, method))(cap_model, jnp.asarray(qs), jnp.asarray(qe), obs, mask)
+    batch = jax.jit(lambda mod, *a: constrained_paths(mod, *a, method))(
+        cap_model, jnp.asarray([qs, qe]), jnp.asarray([qe, qs]), jnp.stack([obs, obs]), jnp.stack([mask, mask]))
     for st, opt, conv in [(one.status, one.optimality, one.converged), *zip(batch.status, batch.optimality,
                                                                             batch.converged)]:
         assert bool(conv) == (int(st) == sg.Status.SUCCESS)
