@@ -1,7 +1,5 @@
 """Constrained geodesics (Algorithm 1) on the spherical cap, reach and project."""
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
