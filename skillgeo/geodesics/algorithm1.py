@@ -52,7 +52,7 @@ from skillgeo.geodesics.anchor import AnchorField, anchor_step, manifold_toleran
 from skillgeo.geodesics.detour import segment_clearances
 from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
-    clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stick_step, tangential,
+    clip_moves, err_manifold, frames, inv_laplacian, path_frames, path_length, safe_norm, stall_count, stick_step, tangential,
 )
 from skillgeo.manifold.model import TangentModel
 from skillgeo.status import Status
@@ -262,7 +262,7 @@ class Algorithm1:
         moved = jnp.where(ok, jnp.max(safe_norm(p - s.path)), jnp.inf)
         clear = cl >= c.clear_r
         L = path_length(p)
-        stall = jnp.where(jnp.abs(L - s.length) <= STALL_TOL * L, s.stall + 1, 0)
+        stall = stall_count(L, s.length, s.stall, STALL_TOL)
         conv = clear & ((moved <= self.tol * c.ell) | (scale < MIN_SCALE) | (stall >= STALL_ITERS))
         return Algorithm1State(p, s.it + 1, moved, cl, clear, scale, L, stall, conv)
 

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from skillgeo.manifold.model import TangentModel, tangent_basis
 
 __all__ = [
+    "stall_count",
     "frames",
     "path_frames",
     "tangential",
@@ -25,6 +26,13 @@ __all__ = [
     "support_distance",
     "clip_moves",
 ]
+
+
+def stall_count(length: jax.Array, previous: jax.Array, count: jax.Array, tol) -> jax.Array:
+    """[] consecutive steps whose path length changed by <= tol (relative): count + 1 when
+    |length - previous| <= tol * length, else 0 (the length-stall rest rules of Algorithm 1 and
+    `TaskSpaceConstrained`)."""
+    return jnp.where(jnp.abs(length - previous) <= tol * length, count + 1, 0)
 
 
 def safe_norm(v: jax.Array, axis: int = -1) -> jax.Array:

@@ -75,7 +75,7 @@ from skillgeo.geodesics.anchor import AnchorField, anchor_field, anchor_step, ma
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
-    clip_moves, frames, inv_laplacian, path_frames, path_length, resample, safe_norm, stick_step,
+    clip_moves, frames, inv_laplacian, path_frames, path_length, resample, safe_norm, stall_count, stick_step,
 )
 from skillgeo.geodesics.stick_shorten import path_certificates
 from skillgeo.manifold.model import TangentModel
@@ -332,7 +332,7 @@ class TaskSpaceConstrained:
         scale = jnp.where(accept, jnp.minimum(1.0, 2.0 * s.scale), 0.5 * s.scale)
         change = self.eta_length * big / (s.scale * L)  # ~ the undamped step (mu ~ 4 / scale)
         length = path_length(path)
-        stall = jnp.where(jnp.abs(length - s.length) <= STALL_TOL * length, s.stall + 1, 0)
+        stall = stall_count(length, s.length, s.stall, STALL_TOL)
         return TaskPathState(path, s.it + 1, change, worst, scale, lam, length, stall)
 
     def at_rest(self, s: TaskPathState) -> jax.Array:
