@@ -3,7 +3,11 @@ reach of the task-space goals, pose checks, geodesic segments, the constrained s
 with the arm's own geometry) on the 7-DoF cup-carrying skill, after compilation.
 
     python -m benchmarks.bench_plan_batch prepare DIR      # on a machine with MuJoCo: the learnt skill + robot
-    python -m benchmarks.bench_plan_batch run DIR [--batches 1,64,4096] [--out results/plan_batch_<dev>.json]
+    python -m benchmarks.bench_plan_batch run DIR [--batches 1,64,4096] [--chunk 1024] [--out results/plan_batch_<dev>.json]
+
+`--chunk C` plans a batch of B requests as B / C calls of one compiled C-request program (the
+batch CLI's way through more queries than one program should hold); the row then records each
+chunk's wall time.
 
 `run` needs only JAX (the robot travels as a pickle of its JAX pytrees); TOPP-RA timing runs on the
 CPU per plan and is measured separately (`cpu_timing_ms`).
@@ -59,7 +63,7 @@ def requests(n: int, model, robot, seed: int = 0):
     return out
 
 
-def run(d: Path, batches, out: Path) -> None:
+def run(d: Path, batches, out: Path, chunk: int | None = None) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", False)  # float32: what users get on a GPU
@@ -71,24 +75,32 @@ def run(d: Path, batches, out: Path) -> None:
     rows = []
     for B in batches:
         reqs = requests(B, model, robot)
+        C = min(chunk or B, B)
+        parts = [reqs[i:i + C] for i in range(0, B, C)]
         t0 = time.perf_counter()
-        first = plan_many(model, robot, reqs, timing=False)
+        first = plan_many(model, robot, parts[0], timing=False)
         compile_s = time.perf_counter() - t0
-        st = [p.status.name.lower() for p in first]  # kept if the timed call is cut short
-        rows.append({"batch": B, "first_call_s": compile_s, "statuses": {s: st.count(s) for s in sorted(set(st))}})
-        print(json.dumps(rows[-1]), flush=True)
+        row = {"batch": B, "chunk": C, "first_call_s": compile_s, "statuses": _count(first)}
+        rows.append(row)  # kept if the timed calls are cut short
+        print(json.dumps(row), flush=True)
         save(out, rows)
-        rows.pop()
-        t0 = time.perf_counter()
-        plans = plan_many(model, robot, reqs, timing=False)
-        wall = time.perf_counter() - t0
-        st = [p.status.name.lower() for p in plans]
-        its = [max(p.certificates.get("segment_iterations", [0])) for p in plans if "segment_iterations" in p.certificates]
-        rows.append({"batch": B, "first_call_s": compile_s, "wall_s": wall, "plans_per_s": B / wall,
-                     "statuses": {s: st.count(s) for s in sorted(set(st))},
-                     "iterations_median": float(np.median(its)) if its else None, "iterations_max": int(max(its)) if its else None})
-        print(json.dumps(rows[-1]), flush=True)
-        save(out, rows)
+        plans, walls = [], []
+        for part in parts:
+            t0 = time.perf_counter()
+            plans += plan_many(model, robot, part, timing=False)
+            walls.append(time.perf_counter() - t0)
+            its = [max(p.certificates.get("segment_iterations", [0])) for p in plans if "segment_iterations" in p.certificates]
+            row.update({"planned": len(plans), "wall_s": sum(walls), "chunk_wall_s": walls,
+                        "plans_per_s": len(plans) / sum(walls), "statuses": _count(plans),
+                        "iterations_median": float(np.median(its)) if its else None,
+                        "iterations_max": int(max(its)) if its else None})
+            print(json.dumps(row), flush=True)
+            save(out, rows)
+
+
+def _count(plans) -> dict:
+    st = [p.status.name.lower() for p in plans]
+    return {s: st.count(s) for s in sorted(set(st))}
 
 
 def save(out: Path, rows) -> None:
@@ -103,12 +115,13 @@ def main(argv=None):
     ap.add_argument("what", choices=("prepare", "run"))
     ap.add_argument("dir")
     ap.add_argument("--batches", default="1,64,4096")
+    ap.add_argument("--chunk", type=int, default=None, help="requests per compiled call (default: the whole batch)")
     ap.add_argument("--out", default="benchmarks/results/plan_batch.json")
     a = ap.parse_args(argv)
     if a.what == "prepare":
         prepare(Path(a.dir))
     else:
-        run(Path(a.dir), [int(b) for b in a.batches.split(",")], Path(a.out))
+        run(Path(a.dir), [int(b) for b in a.batches.split(",")], Path(a.out), a.chunk)
 
 
 if __name__ == "__main__":
