@@ -171,11 +171,36 @@ def centre_residuals(theta, eps, Phi, Delta, chunk: int | None = None) -> jax.Ar
     return num / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
 
 
+centre_residuals_jit = jit(centre_residuals, static_argnums=(4,))
+
+
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
 als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
 
 
-def _initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
+def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4096):
+    """The fit's per-edge data from samples X [n, D], RBF centres [f, D], width [] and edges [E, 2]:
+    (Delta [E, D] = x_j - x_i, Phi [E, f] the features at the edge midpoints, dPhi [E, f] =
+    phi(x_i) - phi(x_j), s2 [] the mean squared edge length, Phi_centres [f, f] the features of the
+    centres (the "tangent" stopping rule)).  The features are evaluated `chunk` points at a time
+    (no [m, f, D] temporary).  Jitted (`edge_terms_jit`): traced eagerly, its ~20 small operations
+    were compiled one by one for every graph size."""
+    feat1 = jax.vmap(lambda x: rbf_features(x, centres, width, normalized))
+
+    def feat(x):
+        return jnp.concatenate([feat1(x[s:s + chunk]) for s in range(0, x.shape[0], chunk)])
+
+    i, j = edges[:, 0], edges[:, 1]
+    Delta = X[j] - X[i]
+    Phi = feat(0.5 * (X[i] + X[j]))
+    dPhi = feat(X[i]) - feat(X[j])
+    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), feat1(centres)
+
+
+edge_terms_jit = jit(edge_terms, static_argnums=(4, 5))
+
+
+def initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
     """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]
     (init "synchronized": restart 0 from the synchronized frames, turned to B_0 as a whole)."""
     C = local_scatter(Phi, Delta, chunk)  # [f, D, D] feature-weighted scatter per centre
@@ -187,6 +212,42 @@ def _initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
         F = synchronized_frames(U, Phi.T @ Phi)  # overlap of the centres' features over the edges
         theta = theta.at[0].set(F @ polar(jnp.einsum("kDa,Db->ab", F, B[0])))
     return theta
+
+
+initial_theta_jit = jit(initial_theta, static_argnums=(3, 4, 5))
+
+
+def _pad_rows(arrays, pad: int):
+    """arrays [E, *] each padded with pad zero rows."""
+    return tuple(jnp.pad(a, ((0, pad), (0, 0))) for a in arrays)
+
+
+def _problem(Phi, dPhi, Phi_centres, theta0, s2, lam_align, lam_theta, dim: int, W):
+    """(Phi, dPhi, Phi_centres, theta0, reg [f d, f d]) of the alternation: reg = s2 (lam_align
+    kron(dPhi^T dPhi, I_d) + lam_theta I), or with W = (T, T^{-1}) (`_whitening`) the same problem in
+    the coordinates Psi = T^{-1} Theta (Phi T, dPhi T, the regulariser transformed with T)."""
+    eye = jnp.eye(dim, dtype=Phi.dtype)
+    if W is None:
+        f = Phi.shape[1]
+        reg = s2 * (lam_align * jnp.kron(dPhi.T @ dPhi, eye) + lam_theta * jnp.eye(f * dim, dtype=Phi.dtype))
+        return Phi, dPhi, Phi_centres, theta0, reg
+    T, Tinv = W
+    Phi, dPhi, Phi_centres = Phi @ T, dPhi @ T, Phi_centres @ T
+    theta0 = jnp.einsum("jk,rkDd->rjDd", Tinv, theta0)
+    M = lam_align * (dPhi.T @ dPhi) + lam_theta * (T.T @ T)
+    return Phi, dPhi, Phi_centres, theta0, s2 * jnp.kron(M, eye)
+
+
+def _restart(st: ALSState, best, T):
+    """(theta [f, D, d] back in the original coordinates, eps, err history, objective history, n_iter) of
+    restart best of st."""
+    theta = st.theta[best] if T is None else jnp.einsum("kj,jDd->kDd", T, st.theta[best])
+    return theta, st.eps[best], st.history[best], st.objective[best], st.it[best]
+
+
+_pad_rows_jit = jit(_pad_rows, static_argnums=(1,))
+_problem_jit = jit(_problem, static_argnums=(7,))
+_restart_jit = jit(_restart)
 
 
 def _random_frames(key, restarts, D, dim):
@@ -375,19 +436,9 @@ def fit(
         Xj = jnp.asarray(X, dtype)
         cj = jnp.asarray(c, dtype)
         wj = jnp.asarray(w, dtype)
-        vfeat = jax.vmap(lambda x: rbf_features(x, cj, wj, normalized))
-
-        def feat(x):  # [m, f] features of x [m, D], chunked: no [m, f, D] temporary
-            step = options.chunk
-            return jnp.concatenate([vfeat(x[s:s + step]) for s in range(0, len(x), step)])
-
-        i, j = edges[:, 0], edges[:, 1]
-        Delta = Xj[j] - Xj[i]
-        Phi = feat(0.5 * (Xj[i] + Xj[j]))
+        Delta, Phi, dPhi, s2, Phi_centres = edge_terms_jit(Xj, cj, wj, jnp.asarray(edges), normalized, options.chunk)
         Phi_features = Phi  # the features themselves (the whitened coordinates replace Phi below)
-        dPhi = feat(Xj[i]) - feat(Xj[j])
-        s2 = jnp.mean(jnp.sum(Delta**2, axis=1))
-        if not (bool(jnp.all(jnp.isfinite(Phi))) and bool(jnp.all(jnp.isfinite(dPhi)))):
+        if not bool(jnp.all(jnp.isfinite(Phi)) & jnp.all(jnp.isfinite(dPhi))):
             raise ValueError(f"width: the RBF features are not finite at width {w:.3g} in "
                              f"{jnp.dtype(dtype).name}; use a larger width or width_scale")
         # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
@@ -395,24 +446,12 @@ def fit(
         # one chunk to a multiple of the chunk (`FitOptions.chunk`).
         chunk = options.chunk
         pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
-        Phi, Delta, dPhi = (jnp.pad(a, ((0, pad), (0, 0))) for a in (Phi, Delta, dPhi))
-        f = Phi.shape[1]
-        theta0 = _initial_theta(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
-        Phi_centres = vfeat(cj)  # [f, f] features of the centres (the "tangent" stopping rule)
+        Phi, Delta, dPhi = _pad_rows_jit((Phi, Delta, dPhi), pad)
+        theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
         W = _whitening(Phi)
         T = None if W is None else W[0]
-        if W is None:
-            G = dPhi.T @ dPhi
-            reg = s2 * (
-                options.lam_align * jnp.kron(G, jnp.eye(dim, dtype=dtype))
-                + options.lam_theta * jnp.eye(f * dim, dtype=dtype)
-            )
-        else:  # the same problem in the coordinates Psi = T^{-1} Theta (`_whitening`)
-            Tinv = W[1]
-            Phi, dPhi, Phi_centres = Phi @ T, dPhi @ T, Phi_centres @ T
-            theta0 = jnp.einsum("jk,rkDd->rjDd", Tinv, theta0)
-            M = options.lam_align * (dPhi.T @ dPhi) + options.lam_theta * (T.T @ T)
-            reg = s2 * jnp.kron(M, jnp.eye(dim, dtype=dtype))
+        Phi, dPhi, Phi_centres, theta0, reg = _problem_jit(Phi, dPhi, Phi_centres, theta0, s2, options.lam_align,
+                                                           options.lam_theta, dim, W)
 
     st = als_restarts(theta0, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol, options.tol_tangent,
                       options.max_iter, options.stop, chunk)
@@ -424,15 +463,10 @@ def fit(
             f"regularisers (options.lam_theta, options.lam_eps), or float64 "
             f"(jax.config.update('jax_enable_x64', True))")
     best = int(jnp.nanargmin(jnp.where(finite, st.loss, jnp.nan)))
-    theta = st.theta[best]
-    if T is not None:
-        with jax.default_matmul_precision("highest"):
-            theta = jnp.einsum("kj,jDd->kDd", T, theta)
-        if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
-            raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
-
-    with jax.default_matmul_precision("highest"):
-        per_centre = centre_residuals(theta, st.eps[best], jnp.pad(Phi_features, ((0, pad), (0, 0))), Delta,
+    theta, eps, history, objective_history, n_iter = _restart_jit(st, best, T)
+    if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
+        raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
+    per_centre = centre_residuals_jit(theta, eps, _pad_rows_jit((Phi_features,), pad)[0], Delta,
                                       min(chunk, Delta.shape[0]))
 
     if store_paths is None:
@@ -447,11 +481,11 @@ def fit(
 
     support = 2.0 * float(cKDTree(X).query(X, k=2)[0][:, 1].max())
     diag = FitDiagnostics(
-        err_history=st.history[best],
-        objective_history=st.objective[best],
+        err_history=history,
+        objective_history=objective_history,
         restart_errors=st.loss,
-        n_iter=st.it[best],
-        residual=st.history[best][st.it[best] - 1],
+        n_iter=n_iter,
+        residual=history[n_iter - 1],
         centre_residuals=per_centre,
     )
     return TangentModel(
