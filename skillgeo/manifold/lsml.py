@@ -52,11 +52,11 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.manifold.alternation import ALSState, als_batched, centre_sums, local_scatter
-from skillgeo.manifold.features import choose_centres, rbf_features
+from skillgeo.manifold.alternation import ALSState, als_batched, centre_sums
+from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.graph import shortest_path_predecessors
+from skillgeo.manifold.problem import alternation_problem_jit, edge_terms_jit, initial_theta_jit, pad_rows_jit
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
-from skillgeo.manifold.synchronize import polar, synchronized_frames
 
 __all__ = [
     "fit",
@@ -178,66 +178,6 @@ centre_residuals_jit = jit(centre_residuals, static_argnums=(4,))
 als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
 
 
-def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4096):
-    """The fit's per-edge data from samples X [n, D], RBF centres [f, D], width [] and edges [E, 2]:
-    (Delta [E, D] = x_j - x_i, Phi [E, f] the features at the edge midpoints, dPhi [E, f] =
-    phi(x_i) - phi(x_j), s2 [] the mean squared edge length, Phi_centres [f, f] the features of the
-    centres (the "tangent" stopping rule)).  The features are evaluated `chunk` points at a time
-    (no [m, f, D] temporary).  Jitted (`edge_terms_jit`): traced eagerly, its ~20 small operations
-    were compiled one by one for every graph size."""
-    feat1 = jax.vmap(lambda x: rbf_features(x, centres, width, normalized))
-
-    def feat(x):
-        return jnp.concatenate([feat1(x[s:s + chunk]) for s in range(0, x.shape[0], chunk)])
-
-    i, j = edges[:, 0], edges[:, 1]
-    Delta = X[j] - X[i]
-    Phi = feat(0.5 * (X[i] + X[j]))
-    dPhi = feat(X[i]) - feat(X[j])
-    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), feat1(centres)
-
-
-edge_terms_jit = jit(edge_terms, static_argnums=(4, 5))
-
-
-def initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
-    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]
-    (init "synchronized": restart 0 from the synchronized frames, turned to B_0 as a whole)."""
-    C = local_scatter(Phi, Delta, chunk)  # [f, D, D] feature-weighted scatter per centre
-    _, U = jnp.linalg.eigh(C)
-    U = U[:, :, -dim:]  # [f, D, d] top-d local principal directions
-    P = jnp.einsum("kDd,kFd->kDF", U, U)
-    theta = jnp.einsum("kDF,rFd->rkDd", P, B)
-    if init == "synchronized":
-        F = synchronized_frames(U, Phi.T @ Phi)  # overlap of the centres' features over the edges
-        theta = theta.at[0].set(F @ polar(jnp.einsum("kDa,Db->ab", F, B[0])))
-    return theta
-
-
-initial_theta_jit = jit(initial_theta, static_argnums=(3, 4, 5))
-
-
-def _pad_rows(arrays, pad: int):
-    """arrays [E, *] each padded with pad zero rows."""
-    return tuple(jnp.pad(a, ((0, pad), (0, 0))) for a in arrays)
-
-
-def _problem(Phi, dPhi, Phi_centres, theta0, s2, lam_align, lam_theta, dim: int, W):
-    """(Phi, dPhi, Phi_centres, theta0, reg [f d, f d]) of the alternation: reg = s2 (lam_align
-    kron(dPhi^T dPhi, I_d) + lam_theta I), or with W = (T, T^{-1}) (`_whitening`) the same problem in
-    the coordinates Psi = T^{-1} Theta (Phi T, dPhi T, the regulariser transformed with T)."""
-    eye = jnp.eye(dim, dtype=Phi.dtype)
-    if W is None:
-        f = Phi.shape[1]
-        reg = s2 * (lam_align * jnp.kron(dPhi.T @ dPhi, eye) + lam_theta * jnp.eye(f * dim, dtype=Phi.dtype))
-        return Phi, dPhi, Phi_centres, theta0, reg
-    T, Tinv = W
-    Phi, dPhi, Phi_centres = Phi @ T, dPhi @ T, Phi_centres @ T
-    theta0 = jnp.einsum("jk,rkDd->rjDd", Tinv, theta0)
-    M = lam_align * (dPhi.T @ dPhi) + lam_theta * (T.T @ T)
-    return Phi, dPhi, Phi_centres, theta0, s2 * jnp.kron(M, eye)
-
-
 def _restart(st: ALSState, best, T):
     """(theta [f, D, d] back in the original coordinates, eps, err history, objective history, n_iter) of
     restart best of st."""
@@ -245,8 +185,6 @@ def _restart(st: ALSState, best, T):
     return theta, st.eps[best], st.history[best], st.objective[best], st.it[best]
 
 
-_pad_rows_jit = jit(_pad_rows, static_argnums=(1,))
-_problem_jit = jit(_problem, static_argnums=(7,))
 _restart_jit = jit(_restart)
 
 
@@ -446,11 +384,11 @@ def fit(
         # one chunk to a multiple of the chunk (`FitOptions.chunk`).
         chunk = options.chunk
         pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
-        Phi, Delta, dPhi = _pad_rows_jit((Phi, Delta, dPhi), pad)
+        Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), pad)
         theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
         W = _whitening(Phi)
         T = None if W is None else W[0]
-        Phi, dPhi, Phi_centres, theta0, reg = _problem_jit(Phi, dPhi, Phi_centres, theta0, s2, options.lam_align,
+        Phi, dPhi, Phi_centres, theta0, reg = alternation_problem_jit(Phi, dPhi, Phi_centres, theta0, s2, options.lam_align,
                                                            options.lam_theta, dim, W)
 
     st = als_restarts(theta0, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol, options.tol_tangent,
@@ -466,7 +404,7 @@ def fit(
     theta, eps, history, objective_history, n_iter = _restart_jit(st, best, T)
     if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
         raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
-    per_centre = centre_residuals_jit(theta, eps, _pad_rows_jit((Phi_features,), pad)[0], Delta,
+    per_centre = centre_residuals_jit(theta, eps, pad_rows_jit((Phi_features,), pad)[0], Delta,
                                       min(chunk, Delta.shape[0]))
 
     if store_paths is None:
