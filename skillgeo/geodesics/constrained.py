@@ -234,15 +234,14 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
     if not method.detour:
         path0 = polished(geo.path)
     else:
-        # the geodesic when it already keeps r_inf, else the graph detour around the patch,
-        # tightened (lax.cond: a clear geodesic pays for none of it)
-        def around():
-            detour, found = _detour(model, q_start, q_end, c, n)
-            tightened = lambda p: solve(method.tighten(), model, p, c, mode=mode).path  # noqa: E731
-            return jax.lax.cond(found, tightened, lambda _: polished(geo.path), detour), found
-
-        path0, used_detour = jax.lax.cond((clearance_of(geo.path, c) < c.r_inf) & ~c.infeasible & ~c.outside, around,
-                                          lambda: (polished(geo.path), jnp.asarray(False)))
+        # the geodesic when it already keeps r_inf, else the graph detour around the patch, tightened
+        # (lax.cond: a clear geodesic pays for no detour; each phase is traced once)
+        need = (clearance_of(geo.path, c) < c.r_inf) & ~c.infeasible & ~c.outside
+        detour, found = jax.lax.cond(need, lambda: _detour(model, q_start, q_end, c, n),
+                                     lambda: (geo.path, jnp.asarray(False)))
+        used_detour = need & found
+        tightened = lambda p: solve(method.tighten(), model, p, c, mode=mode).path  # noqa: E731
+        path0 = jax.lax.cond(used_detour, lambda: tightened(detour), lambda: polished(geo.path))
     c = c._replace(detour=used_detour)
     s = solve(method.algorithm1, model, path0, c, mode=mode)
     if method.polish_iter > 0 and not differentiable:
