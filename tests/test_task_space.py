@@ -117,3 +117,65 @@ def test_a_stalled_length_is_rest_and_success_still_needs_optimality(cap_model, 
         assert not bool(ts.at_rest(s._replace(stall=jnp.asarray(STALL_ITERS - 1))))
         assert not bool(ts.at_rest(s._replace(worst=jnp.asarray(-ts.skin))))  # infeasible: never at rest by the stall
         assert int(ts.finish(cap_model, s, c).status) == want
+
+
+def _dense_qp_reference(p, Q, rows, lam0, mu, rho, rounds, newton):
+    """The QP step of the module docstring written densely in numpy: K and g of the discrete energy,
+    U from the documented row layout, `rounds` multiplier updates of `newton` semi-smooth Newton
+    steps each (the fixed schedule, no early exit)."""
+    p, Q = np.asarray(p), np.asarray(Q)
+    n, D = p.shape
+    d, m = Q.shape[-1], n - 2
+    Qi = Q[1:-1]
+    g = np.concatenate([2.0 * Qi[i].T @ (2 * p[i + 1] - p[i] - p[i + 2]) for i in range(m)])
+    K = np.zeros((m * d, m * d))
+    for i in range(m):
+        K[i * d:(i + 1) * d, i * d:(i + 1) * d] = (4.0 + mu) * np.eye(d)
+        if i + 1 < m:
+            K[i * d:(i + 1) * d, (i + 1) * d:(i + 2) * d] = -2.0 * Qi[i].T @ Qi[i + 1]
+            K[(i + 1) * d:(i + 2) * d, i * d:(i + 1) * d] = -2.0 * Qi[i + 1].T @ Qi[i]
+    UL, UR, c, use = (np.asarray(a) for a in (rows.UL, rows.UR, rows.c, rows.use))
+    R, Kc = c.shape
+    U = np.zeros((R, Kc, m * d))
+    for r in range(R):
+        if r < m:  # interior point r's own rows
+            U[r, :, r * d:(r + 1) * d] = UL[r]
+        else:  # the midpoint of segment j: left end interior point j - 1, right end interior point j
+            j = r - m
+            if j >= 1:
+                U[r, :, (j - 1) * d:j * d] = UL[r]
+            if j <= m - 1:
+                U[r, :, j * d:(j + 1) * d] = UR[r]
+    U, c, use = U.reshape(R * Kc, m * d), c.reshape(-1), use.reshape(-1)
+    lam, t = np.where(use, np.asarray(lam0).reshape(-1), 0.0), np.zeros(m * d)
+    for _ in range(rounds):
+        for _ in range(newton):
+            act = use & (lam - rho * (c + U @ t) > 0)
+            Ua = U[act]
+            t = np.linalg.solve(K + rho * Ua.T @ Ua, -g + Ua.T @ (lam[act] - rho * c[act]))
+        lam = np.where(use, np.maximum(lam - rho * (c + U @ t), 0.0), 0.0)
+    return t.reshape(m, d), lam.reshape(R, Kc)
+
+
+@pytest.mark.parametrize("r", [0.3, 0.5])
+def test_qp_step_equals_the_dense_fixed_schedule(cap_model, run, r):
+    """`qp_step` (which skips Newton steps that would repeat the last one and stops at a fixed point)
+    gives the dense numpy QP of the documented schedule, QP_ROUNDS x QP_NEWTON steps, at a path
+    through a ball (active rows) and with multipliers warm-started or not."""
+    from skillgeo.geodesics.path import frames
+    from skillgeo.geodesics import task_space as ts_mod
+
+    g, _ = run
+    solver = TaskSpaceConstrained(ball).anchored(cap_model)
+    data = jnp.asarray([0.0, 0.0, 1.0, r])
+    p = bent(g.path, 0.05)
+    Q = frames(cap_model, p)
+    rows = solver.linearise(p, Q, data)
+    assert int(jnp.sum(rows.c < 0)) > 0  # rows violated: the QP has active constraints
+    rho = ts_mod.RHO * 4.0
+    for lam0 in (jnp.zeros_like(rows.c), jnp.full_like(rows.c, 0.5)):
+        t, lam = jax.jit(solver.qp_step)(p, Q, rows, lam0, 1e-3)
+        t_ref, lam_ref = _dense_qp_reference(p, Q, rows, lam0, 1e-3, rho, ts_mod.QP_ROUNDS, ts_mod.QP_NEWTON)
+        np.testing.assert_allclose(np.asarray(t), t_ref, rtol=0, atol=1e-10 * max(1.0, np.abs(t_ref).max()))
+        np.testing.assert_allclose(np.asarray(lam), lam_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(lam_ref).max()))
+        assert np.abs(t_ref).max() > 1e-3  # a real step, not zeros on both sides
