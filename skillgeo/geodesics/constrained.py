@@ -240,8 +240,8 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
         detour, found = jax.lax.cond(need, lambda: _detour(model, q_start, q_end, c, n),
                                      lambda: (geo.path, jnp.asarray(False)))
         used_detour = need & found
-        tightened = lambda p: solve(method.tighten(), model, p, c, mode=mode).path  # noqa: E731
-        path0 = jax.lax.cond(used_detour, lambda: tightened(detour), lambda: polished(geo.path))
+        path0 = jax.lax.cond(used_detour, lambda: solve(method.tighten(), model, detour, c, mode=mode).path,
+                             lambda: polished(geo.path))
     c = c._replace(detour=used_detour)
     s = solve(method.algorithm1, model, path0, c, mode=mode)
     if method.polish_iter > 0 and not differentiable:

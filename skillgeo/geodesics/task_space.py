@@ -296,7 +296,7 @@ class TaskSpaceConstrained:
         # (and the whole solve ends when that leaves the multipliers as they are).  The result is that of the
         # fixed QP_ROUNDS x QP_NEWTON steps, bit for bit, in fewer factorisations.
         def trip(s):
-            t, lam, act, y, _, _, r, k = s
+            t, lam, act, y, r, k = s
             t = newton(act, y)
             act_t, y_t = act, y
             k = k + 1
@@ -311,14 +311,13 @@ class TaskSpaceConstrained:
             r = jnp.where(fixed, QP_ROUNDS, jnp.where(same, r + 1, r))
             k = jnp.where(same, 0, k)
             act, y = jax.tree.map(lambda a, b: jnp.where(same, a, b), active(t, lam), (act, y))
-            return t, lam, act, y, act_t, y_t, r, k
+            return t, lam, act, y, r, k
 
         lam = jnp.where(use, lam0, 0.0)
         t = jnp.zeros(m * d, dt)
         act, y = active(t, lam)
         zero = jnp.asarray(0)
-        s = (t, lam, act, y, act, jnp.full_like(y, jnp.nan), zero, zero)
-        t, lam = jax.lax.while_loop(lambda s: s[6] < QP_ROUNDS, trip, s)[:2]
+        t, lam = jax.lax.while_loop(lambda s: s[4] < QP_ROUNDS, trip, (t, lam, act, y, zero, zero))[:2]
         return t.reshape(m, d), lam
 
     def merit(self, p: jax.Array, h: jax.Array, rows: PathRows, lam: jax.Array) -> jax.Array:
