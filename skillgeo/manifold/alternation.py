@@ -14,7 +14,8 @@ Per alternation and chunk (shapes with the restart axis R):
       P2_e = (Phi_ek Phi_el)_{k<=l} [C, f(f+1)/2] and W_e = (eps_ec eps_ec')_{c<=c'} [R, C, d(d+1)/2]
       are multiplied (one product P2^T W for all restarts: ~4x fewer flops than Z^T Z) and unpacked.
   eps-step          H_e = sum_k Phi_ek Theta_k [R, C, D, d] (one product Phi_c Theta),
-                    eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e (d x d Cholesky, `spd_solve`),
+                    eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e (d x d Cholesky, `spd_solve`;
+                    the per-edge products fused, `edge_gram`, `edge_apply`),
   objective data    sum_e ||H_e eps_e - Delta_e||^2 from the same H (no second pass).
 
 The (f d) x (f d) system of the theta-step is shared by the D output rows (lsml.theta_step), so its
@@ -32,6 +33,8 @@ import numpy as np
 __all__ = [
     "ALSState",
     "als_batched",
+    "edge_apply",
+    "edge_gram",
     "centre_sums",
     "eps_and_data",
     "local_scatter",
@@ -90,6 +93,18 @@ def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
     for i in reversed(range(d)):
         x[i] = (y[i] - sum((L[k][i] * x[k] for k in range(i + 1, d)), jnp.zeros_like(y[i]))) / L[i][i]
     return jnp.stack(x, axis=-1)
+
+
+def edge_gram(H: jax.Array) -> jax.Array:
+    """[..., d, d] H_e^T H_e of per-edge H [..., D, d], as a product and a sum that XLA fuses into one
+    loop: as a batched matrix product of d x d results (an einsum) XLA:CPU runs ~2.5x slower (bench_fit_scaling's
+    n = 5000 setting: 270 against ~100 ms of the eps-step's 350 per alternation)."""
+    return jnp.sum(H[..., :, :, None] * H[..., :, None, :], axis=-3)
+
+
+def edge_apply(H: jax.Array, e: jax.Array) -> jax.Array:
+    """[..., D] H_e e_e of per-edge H [..., D, d] and e [..., d] (fused, as `edge_gram`)."""
+    return jnp.sum(H * e[..., None, :], axis=-1)
 
 
 def _chunks(E: int, chunk: int) -> tuple[int, int]:
@@ -159,9 +174,8 @@ def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, ch
         eps, data, e2 = acc
         ph, de = _slice(Phi, s, C), _slice(Delta, s, C)
         H = jnp.einsum("ck,rkDd->rcDd", ph, theta)
-        A = jnp.einsum("rcDa,rcDb->rcab", H, H) + lam_eps * eye
-        e = spd_solve(A, jnp.einsum("rcDa,cD->rca", H, de))
-        r = jnp.einsum("rcDd,rcd->rcD", H, e) - de[None]
+        e = spd_solve(edge_gram(H) + lam_eps * eye, jnp.sum(H * de[None, :, :, None], axis=2))
+        r = edge_apply(H, e) - de[None]
         eps = jax.lax.dynamic_update_slice_in_dim(eps, e, s * C, axis=1)
         return eps, data + jnp.sum(r**2, axis=(1, 2)), e2 + jnp.sum(e**2, axis=(1, 2))
 
@@ -191,7 +205,7 @@ def centre_sums(theta: jax.Array, eps: jax.Array, Phi: jax.Array, Delta: jax.Arr
     def body(s, acc):
         ph, de, ep = _slice(Phi, s, C), _slice(Delta, s, C), _slice(eps, s, C)
         H = jnp.einsum("ck,kDd->cDd", ph, theta)
-        r2 = jnp.sum((jnp.einsum("cDd,cd->cD", H, ep) - de) ** 2, axis=1)
+        r2 = jnp.sum((edge_apply(H, ep) - de) ** 2, axis=1)
         w = jnp.abs(ph)
         return acc[0] + w.T @ r2, acc[1] + w.T @ jnp.sum(de**2, axis=1)
 
