@@ -229,8 +229,8 @@ class TaskSpaceConstrained:
         # (an endpoint is fixed: its part is 0)
         wl = np.concatenate([np.ones(n - 2), 0.5 * (np.arange(n - 1) > 0)])
         wr = np.concatenate([np.zeros(n - 2), 0.5 * (np.arange(1, n) < n - 1)])
-        GL = jnp.einsum("rkD,rDd->rkd", J, Q[il]) * jnp.asarray(wl, p.dtype)[:, None, None]
-        GR = jnp.einsum("rkD,rDd->rkd", J, Q[ir]) * jnp.asarray(wr, p.dtype)[:, None, None]
+        GL = jnp.sum(J[..., None] * Q[il][:, None], axis=2) * jnp.asarray(wl, p.dtype)[:, None, None]
+        GR = jnp.sum(J[..., None] * Q[ir][:, None], axis=2) * jnp.asarray(wr, p.dtype)[:, None, None]
         nrm = jnp.sqrt(jnp.sum(GL * GL, -1) + jnp.sum(GR * GR, -1))  # [2n-3, K]
         use = jnp.isfinite(h) & jnp.isfinite(nrm) & (nrm > 0)
         inv = jnp.where(use, 1.0 / jnp.where(use, nrm, 1.0), 0.0)
@@ -248,8 +248,8 @@ class TaskSpaceConstrained:
         Qi = Q[1:-1]
         # energy sum_j ||d_j + Q_{j+1} t_{j+1} - Q_j t_j||^2: gradient 2 Q_i^T (2 q_i - q_{i-1} - q_{i+1}),
         # Hessian blocks 4 I (+ damping) on the diagonal, -2 Q_i^T Q_{i+1} beside it
-        g = 2.0 * jnp.einsum("iDd,iD->id", Qi, 2.0 * p[1:-1] - p[:-2] - p[2:]).reshape(-1)
-        off = -2.0 * jnp.einsum("iDd,iDe->ide", Qi[:-1], Qi[1:])  # [m-1, d, d]
+        g = 2.0 * jnp.sum(Qi * (2.0 * p[1:-1] - p[:-2] - p[2:])[..., None], axis=1).reshape(-1)
+        off = -2.0 * jnp.sum(Qi[:-1, :, :, None] * Qi[1:, :, None, :], axis=1)  # [m-1, d, d]
         UL, UR, c, use = rows.UL, rows.UR, rows.c, rows.use
         rho = RHO * 4.0
         # rows r < m are interior point r's own (UR = 0); row m + j is segment j's midpoint, whose left
@@ -263,7 +263,7 @@ class TaskSpaceConstrained:
 
         def apply(t):  # [m*d] -> [2n-3, K] A t
             TL, TR = gather(t.reshape(m, d))
-            return jnp.einsum("rkd,rd->rk", UL, TL) + jnp.einsum("rkd,rd->rk", UR, TR)
+            return jnp.sum(UL * TL[:, None] + UR * TR[:, None], axis=-1)
 
         def scatter(vl, vr):  # rows' left / right parts [2n-3, d] -> per interior point [m, d]
             return vl[:m] + vl[m + 1:] + vr[m:-1]
@@ -274,16 +274,17 @@ class TaskSpaceConstrained:
 
         def newton(act, y):  # the AL's minimiser in t for fixed multipliers (piecewise quadratic) on active rows act
             w = jnp.where(act, rho, 0.0)  # [2n-3, K]
-            BLL = jnp.einsum("rk,rkd,rke->rde", w, UL, UL)
-            BRR = jnp.einsum("rk,rkd,rke->rde", w, UR, UR)
-            BLR = jnp.einsum("rk,rkd,rke->rde", w, UL, UR)
+            wUL, wUR = w[..., None] * UL, w[..., None] * UR
+            BLL = jnp.sum(wUL[..., :, None] * UL[..., None, :], axis=1)
+            BRR = jnp.sum(wUR[..., :, None] * UR[..., None, :], axis=1)
+            BLR = jnp.sum(wUL[..., :, None] * UR[..., None, :], axis=1)
             diag = (BLL[:m] + BLL[m + 1:]) + BRR[m:-1] + (4.0 + mu) * jnp.eye(d, dtype=dt)  # [m, d, d]
             upper = off + BLR[m + 1:-1]  # [m-1, d, d] block (i, i + 1)
             H = jnp.zeros((m, m, d, d), dt)
             ii = np.arange(m)
             H = H.at[ii, ii].set(diag).at[ii[:-1], ii[1:]].set(upper)
             H = H.at[ii[1:], ii[:-1]].set(jnp.swapaxes(upper, 1, 2))
-            rhs = -g + scatter(jnp.einsum("rk,rkd->rd", y, UL), jnp.einsum("rk,rkd->rd", y, UR)).reshape(-1)
+            rhs = -g + scatter(jnp.sum(y[..., None] * UL, axis=1), jnp.sum(y[..., None] * UR, axis=1)).reshape(-1)
             H = H.transpose(0, 2, 1, 3).reshape(m * d, m * d)
             return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), rhs)
 
@@ -355,7 +356,7 @@ class TaskSpaceConstrained:
         t, lam = self.qp_step(p, Q, rows, s.lam, self.damping + 4.0 * (1.0 / s.scale - 1.0))
         L = jnp.maximum(path_length(p), jnp.finfo(p.dtype).tiny)
         big = jnp.max(safe_norm(t))
-        q = p.at[1:-1].add(self.eta_length * jnp.einsum("iDd,id->iD", Q[1:-1], t))
+        q = p.at[1:-1].add(self.eta_length * jnp.sum(Q[1:-1] * t[:, None], axis=-1))
         hq = constraint_values(self.constraint, jnp.concatenate([q[1:-1], 0.5 * (q[1:] + q[:-1])]), data)
         accept = self.merit(q, hq, rows, lam) <= self.merit(p, rows.h, rows, lam)
         path = jnp.where(accept, q, p)
