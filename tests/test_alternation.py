@@ -5,6 +5,8 @@ says (a test that fails if the rule stopped early, late, or changed the iterates
 
 from __future__ import annotations
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -139,6 +141,25 @@ def test_tangent_stopping_rule_stops_where_the_planes_stop_moving():
     assert _moves(prev, m) <= tol * (1 + 1e-6)
     if prev2 is not None:
         assert _moves(prev2, prev) > tol
+
+
+@pytest.mark.parametrize("d, calls", [(4, 0), (17, 2)])
+def test_tangent_change_makes_at_most_one_lapack_call_at_a_time(d, calls):
+    """Two independent batched LAPACK calls in one XLA:CPU program can deadlock jaxlib's thread pool
+    (the opt-in tangent stop hung at n=2000, D=30, d=6, 40 RBFs): `tangent_change` orthonormalises by
+    fused Gram-Schmidt up to d = 16 and beyond in one Cholesky and one triangular solve (dependent);
+    its values equal numpy's principal-angle formula."""
+    rng = np.random.default_rng(d)
+    f, D = 3, d + 2
+    new, old = rng.normal(size=(2, 2, f, D, d))
+    Pc = np.eye(f)
+    hlo = jax.jit(alt.tangent_change).lower(new, old, Pc).compile().as_text()
+    assert len(re.findall(r"custom-call\(", hlo)) == calls
+    ref = []
+    for r in range(2):
+        Qn, Qo = (np.linalg.qr(t[r])[0] for t in (new, old))  # any orthonormal bases of the same planes
+        ref.append(np.sqrt(max(np.sum((Qn[k] - Qo[k] @ Qo[k].T @ Qn[k]) ** 2) for k in range(f))))
+    np.testing.assert_allclose(np.asarray(alt.tangent_change(new, old, Pc)), ref, rtol=1e-10)
 
 
 def test_bad_stop_options():

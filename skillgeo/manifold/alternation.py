@@ -231,10 +231,26 @@ def centre_sums(theta: jax.Array, eps: jax.Array, Phi: jax.Array, Delta: jax.Arr
     return jax.lax.fori_loop(0, n, body, (z, z))
 
 
+_GRAM_SCHMIDT_MAX_DIM = 16  # unrolled Gram-Schmidt up to this d (as `model.tangent_basis`), Cholesky beyond
+
+
 def _orthonormal(H):
-    """[..., D, d] orthonormal basis of the columns of H [..., D, d] (H (H^T H)^{-1/2}-free: H L^{-T})."""
-    L = jnp.linalg.cholesky(jnp.einsum("...Da,...Db->...ab", H, H))
-    return jax.lax.linalg.triangular_solve(L, H, left_side=False, lower=True, transpose_a=True)
+    """[..., D, d] orthonormal basis of the columns of H [..., D, d]: H L^{-T} with H^T H = L L^T, the Q
+    factor of H = Q R with positive diag(R).  For d <= 16 an unrolled modified Gram-Schmidt of fused
+    sums, no LAPACK call: two batched LAPACK calls that XLA:CPU runs concurrently (Qn and Qo of
+    `tangent_change`) can deadlock jaxlib's shared thread pool (both wait in its batch map for workers the
+    other holds; FitOptions(stop="tangent") at n = 2000, D = 30, d = 6, 40 RBFs hung every time)."""
+    d = H.shape[-1]
+    if d > _GRAM_SCHMIDT_MAX_DIM:
+        L = jnp.linalg.cholesky(jnp.einsum("...Da,...Db->...ab", H, H))
+        return jax.lax.linalg.triangular_solve(L, H, left_side=False, lower=True, transpose_a=True)
+    cols = []
+    for k in range(d):
+        v = H[..., k]
+        for q in cols:
+            v = v - jnp.sum(q * v, axis=-1, keepdims=True) * q
+        cols.append(v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True)))
+    return jnp.stack(cols, axis=-1)
 
 
 def tangent_change(theta_new, theta_old, Phi_centres) -> jax.Array:
@@ -245,8 +261,8 @@ def tangent_change(theta_new, theta_old, Phi_centres) -> jax.Array:
     maximised over the centres.  Phi_centres [f, f]: the features (in the fit's coordinates) of
     the centres.
     """
-    Qn = _orthonormal(jnp.einsum("kl,rlDd->rkDd", Phi_centres, theta_new))
-    Qo = _orthonormal(jnp.einsum("kl,rlDd->rkDd", Phi_centres, theta_old))
+    # one call for both (beyond d = 16 one LAPACK call, not two that could run concurrently: `_orthonormal`)
+    Qn, Qo = _orthonormal(jnp.einsum("kl,xrlDd->xrkDd", Phi_centres, jnp.stack([theta_new, theta_old])))
     M = Qn - jnp.einsum("rkDa,rkFa,rkFb->rkDb", Qo, Qo, Qn)
     return jnp.sqrt(jnp.max(jnp.sum(M**2, axis=(2, 3)), axis=1))
 
