@@ -62,6 +62,9 @@ Cost per iteration: 2n - 3 constraint Jacobians (jacfwd, K x D) and as many cons
 trial point), 4 frame evaluations at n points (stick with its n - 1 midpoints, anchor, QP),
 at most QP_ROUNDS x QP_NEWTON Cholesky factorisations of size (n-2) d (skipping the repeats made
 bench_core's constrained batch of 64 1.5x faster on the CPU, float32, bit-identical), the anchor's [n, N] distances.
+The per-row products (row gradients in tangent coordinates, A t, w U^T U, U^T y) are written as
+multiply-and-sum, not einsums: XLA:CPU runs a batched product with d-sized outputs as many tiny matrix
+products (bench_core's single constrained path 34 -> 27 ms, batch of 64 1.2x faster).
 """
 
 from __future__ import annotations
