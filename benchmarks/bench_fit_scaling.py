@@ -200,6 +200,7 @@ def main(argv=None):
              baseline_rev=a.baseline_rev, base=BASE, sweep_max_iter=a.max_iter)
 
     def save():
+        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(R, indent=1, default=float))
 
     if "targets" in only:

@@ -66,17 +66,13 @@ def test_chunked_eps_step_and_data_match_reference(edges_problem):
 
 @pytest.mark.parametrize("d", [1, 3, 6])
 def test_edge_gram_equals_the_per_edge_products(d):
-    """H_e^T H_e from the packed products (`edge_gram`, `packed_theta_gram`) against numpy's per-edge
-    H_e = sum_k Phi_ek Theta_k, float64 to 1e-12 and float32 to 1e-5 (relative to the largest entry)."""
+    """H_e^T H_e by `edge_gram` (H_e transposed, [R, C, d, D]) against numpy's per-edge matrix products,
+    float64 to 1e-12 and float32 to 1e-5 (relative to the largest entry)."""
     rng = np.random.default_rng(d)
-    R, C, f, D = 2, 64, 7, 5
-    Phi, theta = rng.uniform(size=(C, f)), rng.normal(size=(R, f, D, d))
-    H = np.einsum("ck,rkDd->rcDd", Phi, theta)
+    H = rng.normal(size=(2, 64, 5, d))
     ref = np.einsum("rcDa,rcDb->rcab", H, H)
-    fr, fc = np.triu_indices(f)
     for dt, tol in ((jnp.float64, 1e-12), (jnp.float32, 1e-5)):
-        P, T = jnp.asarray(Phi, dt), jnp.asarray(theta, dt)
-        G = np.asarray(alt.edge_gram(P[:, fr] * P[:, fc], alt.packed_theta_gram(T)), np.float64)
+        G = np.asarray(alt.edge_gram(jnp.asarray(np.swapaxes(H, -1, -2), dt)), np.float64)
         np.testing.assert_allclose(G, ref, rtol=0, atol=tol * np.abs(ref).max())
 
 

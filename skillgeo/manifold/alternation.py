@@ -15,7 +15,7 @@ Per alternation and chunk (shapes with the restart axis R):
       are multiplied (one product P2^T W for all restarts: ~4x fewer flops than Z^T Z) and unpacked.
   eps-step          H_e = sum_k Phi_ek Theta_k [R, C, D, d] (one product Phi_c Theta),
                     eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e (d x d Cholesky, `spd_solve`;
-                    H_e^T H_e = P2_e^T Gp, Gp the packed Theta_k^T Theta_l: `edge_gram`),
+                    H laid out [R, C, d, D]: the per-edge products fused, `edge_gram`),
   objective data    sum_e ||H_e eps_e - Delta_e||^2 from the same H (no second pass).
 
 The (f d) x (f d) system of the theta-step is shared by the D output rows (lsml.theta_step), so its
@@ -34,7 +34,6 @@ __all__ = [
     "ALSState",
     "als_batched",
     "edge_gram",
-    "packed_theta_gram",
     "centre_sums",
     "eps_and_data",
     "local_scatter",
@@ -95,29 +94,13 @@ def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.stack(x, axis=-1)
 
 
-def packed_theta_gram(theta: jax.Array) -> jax.Array:
-    """[R, f(f+1)/2, d(d+1)/2] the Gram blocks Theta_k^T Theta_l of theta [R, f, D, d], packed for
-    `edge_gram`: for k < l (row-major upper triangle) G_kl + G_lk (both orders of the double sum),
-    for k = l G_kk, at the entries a <= b."""
-    f, d = theta.shape[1], theta.shape[3]
-    fr, fc, _ = _packed_index(f)
-    dr, dc, _ = _packed_index(d)
-    G = jnp.einsum("rkDa,rlDb->rklab", theta, theta)  # [R, f, f, d, d]
-    G = G + jnp.swapaxes(G, 1, 2)
-    G = G[:, fr, fc][:, :, dr, dc]  # [R, f2, d2]
-    return G * jnp.asarray(np.where(fr == fc, 0.5, 1.0), theta.dtype)[None, :, None]
-
-
-def edge_gram(P2: jax.Array, Gp: jax.Array) -> jax.Array:
-    """[R, C, d, d] H_e^T H_e = sum_{k, l} Phi_ek Phi_el Theta_k^T Theta_l for C edges: one product
-    of their packed feature products P2 [C, f(f+1)/2] (Phi_ek Phi_el, k <= l) with
-    `packed_theta_gram` Gp [R, f(f+1)/2, d(d+1)/2], unpacked.  (f^2 d^2 / 4 multiply-adds per edge
-    in one matrix product: at n = 5000, D = 12, d = 4, 20 RBFs 1.7 ms per 8192 edges and 8 restarts,
-    against 9-33 ms for the per-edge products of H, which XLA:CPU runs as small reductions.)"""
-    d2 = Gp.shape[-1]
-    d = int(round((np.sqrt(8 * d2 + 1) - 1) / 2))
-    _, _, full = _packed_index(d)
-    return jnp.einsum("cp,rpq->rcq", P2, Gp)[..., full]
+def edge_gram(Ht: jax.Array) -> jax.Array:
+    """[..., d, d] H_e^T H_e of per-edge Ht [..., d, D] (H_e transposed: D minor), as one fused
+    multiply-and-sum over D.  XLA:CPU runs the same as a batched einsum (d x d matrix products per
+    edge) 1.4-2.5x slower; a product of the packed feature products Phi_ek Phi_el with the packed
+    Theta_k^T Theta_l, f^2 d^2 / 4 per edge, was as fast at 20 RBFs but 2000x slower at 80 RBFs and d = 1
+    (its [C, f(f+1)/2] gather)."""
+    return jnp.sum(Ht[..., :, None, :] * Ht[..., None, :, :], axis=-1)
 
 
 def _chunks(E: int, chunk: int) -> tuple[int, int]:
@@ -176,23 +159,19 @@ def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, ch
 
     eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e, H_e = sum_k Phi_ek Theta_k; data =
     sum_e ||H_e eps_e - Delta_e||^2 and eps2 = sum_e ||eps_e||^2 at those eps.  A zero row of Phi
-    and Delta (padding) gives eps_e = 0 for lam_eps > 0.  H_e^T H_e = sum_{k, l} Phi_ek Phi_el
-    Theta_k^T Theta_l is one product of the packed feature products with the packed Theta_k^T Theta_l
-    (`edge_gram`), not E small products of H.
+    and Delta (padding) gives eps_e = 0 for lam_eps > 0.  H_e is laid out [R, C, d, D] so that every
+    per-edge product (`edge_gram`, H_e^T Delta_e, H_e eps_e) is a fused multiply-and-sum.
     """
     R, f, D, d = theta.shape
     E = Phi.shape[0]
     C, n = _chunks(E, chunk)
     eye = jnp.eye(d, dtype=theta.dtype)
-    fr, fc, _ = _packed_index(f)
-    Gp = packed_theta_gram(theta)
 
     def body(s, acc):
         eps, data, e2 = acc
         ph, de = _slice(Phi, s, C), _slice(Delta, s, C)
         Ht = jnp.einsum("ck,rkDd->rcdD", ph, theta)  # [R, C, d, D]: D minor, the reductions over it fuse
-        A = edge_gram(ph[:, fr] * ph[:, fc], Gp) + lam_eps * eye
-        e = spd_solve(A, jnp.sum(Ht * de[None, :, None, :], axis=-1))
+        e = spd_solve(edge_gram(Ht) + lam_eps * eye, jnp.sum(Ht * de[None, :, None, :], axis=-1))
         r = sum(Ht[..., a, :] * e[..., a, None] for a in range(d)) - de[None]  # H_e eps_e - Delta_e, unrolled over d
         eps = jax.lax.dynamic_update_slice_in_dim(eps, e, s * C, axis=1)
         return eps, data + jnp.sum(r**2, axis=(1, 2)), e2 + jnp.sum(e**2, axis=(1, 2))
