@@ -13,9 +13,9 @@ Per alternation and chunk (shapes with the restart axis R):
       Z^T Z is symmetric in (k, l) and in (c, c') separately, so only the packed products
       P2_e = (Phi_ek Phi_el)_{k<=l} [C, f(f+1)/2] and W_e = (eps_ec eps_ec')_{c<=c'} [R, C, d(d+1)/2]
       are multiplied (one product P2^T W for all restarts: ~4x fewer flops than Z^T Z) and unpacked.
-  eps-step          H_e = sum_k Phi_ek Theta_k [R, C, D, d] (one product Phi_c Theta),
+  eps-step          H_e = sum_k Phi_ek Theta_k, laid out [R, C, d, D] (one product Phi_c Theta),
                     eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e (d x d Cholesky, `spd_solve`;
-                    H laid out [R, C, d, D]: the per-edge products fused, `edge_gram`),
+                    the per-edge products fused over D, `edge_gram`),
   objective data    sum_e ||H_e eps_e - Delta_e||^2 from the same H (no second pass).
 
 The (f d) x (f d) system of the theta-step is shared by the D output rows (lsml.theta_step), so its
@@ -29,6 +29,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from skillgeo.manifold.model import orthonormal_basis
 
 __all__ = [
     "ALSState",
@@ -210,26 +212,13 @@ def centre_sums(theta: jax.Array, eps: jax.Array, Phi: jax.Array, Delta: jax.Arr
     return jax.lax.fori_loop(0, n, body, (z, z))
 
 
-_GRAM_SCHMIDT_MAX_DIM = 16  # unrolled Gram-Schmidt up to this d (as `model.tangent_basis`), Cholesky beyond
-
-
 def _orthonormal(H):
-    """[..., D, d] orthonormal basis of the columns of H [..., D, d]: H L^{-T} with H^T H = L L^T, the Q
-    factor of H = Q R with positive diag(R).  For d <= 16 an unrolled modified Gram-Schmidt of fused
-    sums, no LAPACK call: two batched LAPACK calls that XLA:CPU runs concurrently (Qn and Qo of
-    `tangent_change`) can deadlock jaxlib's shared thread pool (both wait in its batch map for workers the
-    other holds; FitOptions(stop="tangent") at n = 2000, D = 30, d = 6, 40 RBFs hung every time)."""
-    d = H.shape[-1]
-    if d > _GRAM_SCHMIDT_MAX_DIM:
-        L = jnp.linalg.cholesky(jnp.einsum("...Da,...Db->...ab", H, H))
-        return jax.lax.linalg.triangular_solve(L, H, left_side=False, lower=True, transpose_a=True)
-    cols = []
-    for k in range(d):
-        v = H[..., k]
-        for q in cols:
-            v = v - jnp.sum(q * v, axis=-1, keepdims=True) * q
-        cols.append(v * jax.lax.rsqrt(jnp.sum(v * v, axis=-1, keepdims=True)))
-    return jnp.stack(cols, axis=-1)
+    """[..., D, d] `model.orthonormal_basis` of each H [..., D, d]: for d <= 16 a Gram-Schmidt without a
+    LAPACK call, beyond one batched Cholesky and one triangular solve.  Two batched LAPACK calls that
+    XLA:CPU runs concurrently (they were Qn and Qo of `tangent_change`) can deadlock jaxlib's shared
+    thread pool: both wait in its batch map for workers the other holds (FitOptions(stop="tangent") at
+    n = 2000, D = 30, d = 6, 40 RBFs hung every time)."""
+    return jnp.vectorize(orthonormal_basis, signature="(D,d)->(D,d)")(H)
 
 
 def tangent_change(theta_new, theta_old, Phi_centres) -> jax.Array:

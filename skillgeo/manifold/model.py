@@ -23,6 +23,7 @@ __all__ = [
     "FitDiagnostics",
     "tangent",
     "tangent_basis",
+    "orthonormal_basis",
     "projector",
     "features",
 ]
@@ -142,16 +143,20 @@ _GRAM_SCHMIDT_MAX_DIM = 16  # unrolled Gram-Schmidt up to this d, Cholesky beyon
 
 
 def tangent_basis(model: TangentModel, x: jax.Array) -> jax.Array:
-    """Orthonormal basis Q [D, d] of span H_theta(x): Q = H L^{-T}, H^T H = L L^T.
+    """Orthonormal basis Q [D, d] of span H_theta(x) (`orthonormal_basis` of `tangent`).  Smooth in x
+    wherever H has full column rank (unlike a QR or SVD with sign and ordering ambiguities), so it is
+    safe to differentiate."""
+    return orthonormal_basis(tangent(model, x))
+
+
+def orthonormal_basis(H: jax.Array) -> jax.Array:
+    """Orthonormal basis Q [D, d] of the columns of H [D, d]: Q = H L^{-T}, H^T H = L L^T.
 
     Q is the Q factor of H = Q R with positive diag(R) (R = L^T), computed for
     small d by an unrolled modified Gram-Schmidt (d^2 fused vector operations,
-    ~4x faster than a batched Cholesky + triangular solve on CPU) and by the
-    Cholesky route for large d.  Smooth in x wherever H has full column rank
-    (unlike a QR or SVD with sign and ordering ambiguities), so it is safe to
-    differentiate.
+    ~4x faster than a batched Cholesky + triangular solve on CPU, and no LAPACK
+    call) and by the Cholesky route for large d.  Batch with `jax.vmap`.
     """
-    H = tangent(model, x)
     d = H.shape[1]
     if d > _GRAM_SCHMIDT_MAX_DIM:
         L = jnp.linalg.cholesky(jnp.matmul(H.T, H, precision=_HIGHEST))
