@@ -375,7 +375,6 @@ def fit(
         cj = jnp.asarray(c, dtype)
         wj = jnp.asarray(w, dtype)
         Delta, Phi, dPhi, s2, Phi_centres = edge_terms_jit(Xj, cj, wj, jnp.asarray(edges), normalized, options.chunk)
-        Phi_features = Phi  # the features themselves (the whitened coordinates replace Phi below)
         if not bool(jnp.all(jnp.isfinite(Phi)) & jnp.all(jnp.isfinite(dPhi))):
             raise ValueError(f"width: the RBF features are not finite at width {w:.3g} in "
                              f"{jnp.dtype(dtype).name}; use a larger width or width_scale")
@@ -385,6 +384,7 @@ def fit(
         chunk = options.chunk
         pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
         Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), pad)
+        Phi_features = Phi  # the padded features themselves (the whitened coordinates replace Phi below)
         theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
         W = _whitening(Phi)
         T = None if W is None else W[0]
@@ -404,7 +404,7 @@ def fit(
     theta, eps, history, objective_history, n_iter = _restart_jit(st, best, T)
     if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
         raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
-    per_centre = centre_residuals_jit(theta, eps, pad_rows_jit((Phi_features,), pad)[0], Delta,
+    per_centre = centre_residuals_jit(theta, eps, Phi_features, Delta,
                                       min(chunk, Delta.shape[0]))
 
     if store_paths is None:
