@@ -165,3 +165,35 @@ def test_bad_stop_options():
                        (sg.FitOptions(tol_tangent=-1.0), "options.tol_tangent")]:
         with pytest.raises(ValueError, match=name.replace(".", r"\.")):
             sg.fit(X, E, 2, 5, key=jax.random.key(0), options=opts)
+
+
+@pytest.mark.parametrize("normalized", [True, False])
+def test_edge_terms_one_loop_body_and_values(normalized):
+    """`problem.edge_terms` evaluates the features chunk by chunk in one loop, so its compiled program
+    is the same size for 3 and for 12 chunks of edges (a Python loop over chunks unrolled one copy per
+    chunk: a GPU compile that outlasted the fit at n = 10^4); the features equal numpy's Gaussian RBFs
+    (softmax-normalised, or with a constant feature) at the midpoints and the endpoints."""
+    from skillgeo.manifold.problem import edge_terms
+
+    rng = np.random.default_rng(1)
+    X, c, w = rng.normal(size=(300, 4)), rng.normal(size=(6, 4)), 0.8
+
+    def n_ops(E):
+        edges = jnp.zeros((E, 2), jnp.int32)
+        hlo = jax.jit(edge_terms, static_argnums=(4, 5)).lower(X, c, w, edges, normalized, 512).as_text()
+        return len(hlo.splitlines())
+
+    assert n_ops(3 * 512 + 7) == n_ops(12 * 512 + 7)
+    edges = rng.integers(0, 300, size=(2 * 512 + 70, 2))
+    Delta, Phi, dPhi, s2, Pc = edge_terms(jnp.asarray(X), jnp.asarray(c), w, jnp.asarray(edges), normalized, 512)
+
+    def phi(p):  # [m, D] -> [m, f]
+        g = np.exp(-0.5 * ((p[:, None] - c[None]) ** 2).sum(-1) / w**2)
+        return g / g.sum(1, keepdims=True) if normalized else np.concatenate([g, np.ones((len(p), 1))], 1)
+
+    xi, xj = X[edges[:, 0]], X[edges[:, 1]]
+    np.testing.assert_allclose(np.asarray(Phi), phi(0.5 * (xi + xj)), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(dPhi), phi(xi) - phi(xj), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(Delta), xj - xi, rtol=1e-14)
+    np.testing.assert_allclose(float(s2), np.mean(np.sum((xj - xi) ** 2, 1)), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(Pc), phi(c), rtol=1e-10)

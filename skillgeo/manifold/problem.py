@@ -21,18 +21,26 @@ def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4
     (Delta [E, D] = x_j - x_i, Phi [E, f] the features at the edge midpoints, dPhi [E, f] =
     phi(x_i) - phi(x_j), s2 [] the mean squared edge length, Phi_centres [f, f] the features of the
     centres (the "tangent" stopping rule)).  The features are evaluated `chunk` points at a time
-    (no [m, f, D] temporary).  Jitted (`edge_terms_jit`): traced eagerly, its ~20 small operations
-    were compiled one by one for every graph size."""
-    feat1 = jax.vmap(lambda x: rbf_features(x, centres, width, normalized))
+    (no [m, f, D] temporary) in one `lax.map` loop over the points padded to whole chunks, so the
+    compiled program does not grow with E (a Python loop over the chunks unrolled one copy per
+    chunk: on an H200 at n = 10^4 XLA flagged that compile as very slow and the fit did not
+    finish in 300 s).  At most one chunk: one
+    vectorised call.  Jitted (`edge_terms_jit`): traced eagerly, its ~20 small operations were
+    compiled one by one for every graph size."""
+    one = jax.vmap(lambda p: rbf_features(p, centres, width, normalized))
 
-    def feat(x):
-        return jnp.concatenate([feat1(x[s:s + chunk]) for s in range(0, x.shape[0], chunk)])
+    def feat(x):  # [m, D] -> [m, f]: one loop body over chunks of x padded to a multiple of chunk
+        m = x.shape[0]
+        if m <= chunk:
+            return one(x)
+        xp = jnp.pad(x, ((0, -m % chunk), (0, 0))).reshape(-1, chunk, x.shape[1])
+        return jax.lax.map(one, xp).reshape(-1, centres.shape[0] + (not normalized))[:m]
 
     i, j = edges[:, 0], edges[:, 1]
     Delta = X[j] - X[i]
     Phi = feat(0.5 * (X[i] + X[j]))
     dPhi = feat(X[i]) - feat(X[j])
-    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), feat1(centres)
+    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), one(centres)
 
 
 edge_terms_jit = jit(edge_terms, static_argnums=(4, 5))

@@ -1,0 +1,54 @@
+"""Benchmark: issue 20's GPU fit target, n up to 100,000 samples, D=30, d=6, 40 RBFs, 8 restarts,
+float32, on the synthetic sum-of-sines manifold of `benchmarks.run`.  Per n: graph seconds and edge
+count, the fit's first call (compiles) and second call, its iterations and residual, whether theta
+is finite, and the device's peak memory where the backend reports it.  The JSON is rewritten after
+each n, so a run cut off by a time limit keeps what it measured.
+
+    python -m benchmarks.bench_fit_gpu [--ns 10000,100000] --out results/fit_gpu_<card>.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ns", default="10000,100000")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    import skillgeo as sg
+    from benchmarks.run import sines_manifold
+
+    dev = jax.devices()[0]
+    R = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__, "rows": []}
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for n in (int(v) for v in a.ns.split(",")):
+        X = sines_manifold(n, 30, 6)
+        t = time.perf_counter()
+        E = np.asarray(sg.neighborhood_graph(X))
+        row = {"n": n, "D": 30, "dim": 6, "n_rbf": 40, "restarts": 8, "n_edges": int(len(E)),
+               "graph_s": time.perf_counter() - t}
+        for name, key in (("first_call_s", 0), ("run_s", 1)):
+            t = time.perf_counter()
+            m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)
+            jax.block_until_ready(m.theta)
+            row[name] = time.perf_counter() - t
+        row.update(iterations=int(m.diagnostics.n_iter), residual=float(m.diagnostics.residual),
+                   finite=bool(np.isfinite(np.asarray(m.theta)).all()),
+                   peak_bytes=(dev.memory_stats() or {}).get("peak_bytes_in_use"))
+        R["rows"].append(row)
+        print(json.dumps(row), flush=True)
+        out.write_text(json.dumps(R, indent=1))
+    return R
+
+
+if __name__ == "__main__":
+    main()
