@@ -272,20 +272,28 @@ def main(argv=None):
 
     thr = {"geodesic": {}, "constrained": {}}
     its = {"geodesic": {}, "constrained": {}}
+    conv = {"geodesic": {}, "constrained": {}}  # fraction SUCCESS (certified converged) per batch
+    counts = {"geodesic": {}, "constrained": {}}  # status name -> paths
     res["throughput_paths_per_s"], res["iterations_max_median"] = thr, its
+    res["fraction_converged"], res["status_counts"] = conv, counts
     calls = {"geodesic": lambda b: sg.geodesic(m, QA[:b], QB[:b], n_points=np_),
              "constrained": lambda b: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)}
     caps = {"geodesic": a.max_batch, "constrained": a.constrained_max_batch or a.max_batch}
     for k, call in calls.items():  # the whole geodesic sweep first: it carries the throughput target
         for b in [n for n in grid if n <= caps[k]]:
             thr[k][b] = b / timeit(lambda: call(b).path, reps=3)
-            it = np.asarray(call(b).iterations)
+            r = call(b)
+            it, st = np.asarray(r.iterations), np.asarray(r.status).ravel()
             its[k][b] = [int(it.max()), float(np.median(it))]
-            print(f"{k} batch {b}: {thr[k][b]:.0f}/s, iterations max {its[k][b][0]} median {its[k][b][1]}", flush=True)
+            conv[k][b] = float(np.mean(st == int(sg.Status.SUCCESS)))
+            counts[k][b] = {sg.Status(int(v)).name: int(c) for v, c in zip(*np.unique(st, return_counts=True))}
+            print(f"{k} batch {b}: {thr[k][b]:.0f}/s, iterations max {its[k][b][0]} median {its[k][b][1]}, "
+                  f"converged {conv[k][b]:.3f}", flush=True)
             if k == "geodesic" and "scipy_trf_per_path_s" in res:
                 res["speedup_batched_vs_trf"] = res["scipy_trf_per_path_s"] * max(thr["geodesic"].values())
             save()
-    print(json.dumps({k: v for k, v in res.items() if k not in ("throughput_paths_per_s", "iterations_max_median")},
+    print(json.dumps({k: v for k, v in res.items() if k not in ("throughput_paths_per_s", "iterations_max_median",
+                                                                "fraction_converged", "status_counts")},
                      indent=2))
 
 
