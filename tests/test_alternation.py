@@ -197,3 +197,25 @@ def test_edge_terms_one_loop_body_and_values(normalized):
     np.testing.assert_allclose(np.asarray(Delta), xj - xi, rtol=1e-14)
     np.testing.assert_allclose(float(s2), np.mean(np.sum((xj - xi) ** 2, 1)), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(Pc), phi(c), rtol=1e-10)
+
+
+def test_lapack_audit_flags_independent_calls_and_public_programs_have_none(cap_model):
+    """The HLO audit (tests/lapack_audit.py) flags two independent batched Cholesky calls and not a
+    dependent pair; the fit's tangent stop at d = 17 (its Cholesky path, 2 LAPACK calls) and `reach`
+    (6) compile to programs whose LAPACK calls form one dependent chain.  (Audited once over the 3087
+    programs compiled by the CLI, Nao, fit, task-space and arm7 tests: none had a concurrent pair.)"""
+    from lapack_audit import concurrent_lapack_pairs
+
+    a = jnp.eye(20)[None].repeat(3, 0)
+
+    def hlo(f, *args):
+        return jax.jit(f).lower(*args).compile().as_text()
+
+    assert len(concurrent_lapack_pairs(hlo(lambda x, y: jnp.linalg.cholesky(x) + jnp.linalg.cholesky(y), a, a))) == 1
+    assert concurrent_lapack_pairs(hlo(lambda x, y: jnp.linalg.cholesky(y + jnp.linalg.cholesky(x)), a, a)) == []
+    rng = np.random.default_rng(0)
+    new, old = rng.normal(size=(2, 2, 3, 19, 17))
+    assert concurrent_lapack_pairs(hlo(alt.tangent_change, new, old, np.eye(3))) == []
+    X = np.asarray(cap_model.samples)
+    fk = lambda q: q[:2]  # noqa: E731
+    assert concurrent_lapack_pairs(hlo(lambda q, g: sg.reach(cap_model, q, fk, g).q, X[0], X[5, :2])) == []
