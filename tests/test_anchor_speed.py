@@ -96,6 +96,20 @@ def test_api_with_the_cached_field_equals_the_kernel_deriving_it(cap_model, cap_
     assert int(api.status) == int(kernel.status) and int(api.iterations) == int(kernel.iterations)
 
 
+def test_first_call_under_a_users_jit_keeps_no_tracer(cap_model, cap_pairs):
+    """A concrete model whose first API call runs inside a user's jit (the model closed over) gets
+    the field computed in that program and keeps nothing: later calls, plain and jitted, work and
+    agree (kept, the traced field leaked into every later call: UnexpectedTracerError)."""
+    P, Q = cap_pairs
+    fresh = dataclasses.replace(cap_model)  # a new object: no field derived yet
+    fk = lambda q: q[:2]  # noqa: E731
+    in_jit = jax.jit(lambda g: sg.reach(fresh, P[0], fk, g).q)(Q[0, :2])
+    plain = sg.reach(fresh, P[0], fk, Q[0, :2]).q
+    np.testing.assert_allclose(np.asarray(in_jit), np.asarray(plain), atol=1e-10)
+    geo = jax.jit(lambda a: sg.geodesic(fresh, a, Q[1], n_points=24).length)(P[1])
+    np.testing.assert_allclose(float(geo), float(sg.geodesic(fresh, P[1], Q[1], n_points=24).length), rtol=1e-10)
+
+
 def test_whole_spacing_clip_reaches_the_half_spacing_result(cap_model, cap_pairs):
     """The geodesic's shorten clip (a whole mean spacing) against half of one: the same statuses and
     lengths (1e-4), and no more iterations on the batch."""

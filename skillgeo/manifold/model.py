@@ -118,13 +118,23 @@ class TangentModel:
         model rebuilt by `dataclasses.replace`, a tree map or `load` derives its own, and it can never
         go stale: the fields are frozen).  A model with traced leaves (inside a jit or grad) is never
         memoised: it returns (traced or compute)(self), computed in place.  For quantities of the
-        samples and theta that every call would otherwise derive again (the geodesics' data anchor)."""
-        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(self)):
+        samples and theta that every call would otherwise derive again (the geodesics' data anchor).
+        A concrete model's first call inside a user's trace (the model closed over by their jit)
+        gets traced values from compute: they are returned, not kept (kept, they would leak the
+        trace into every later call)."""
+        if _traced(self):
             return (traced or compute)(self)
         memo = self.__dict__.setdefault("_derived", {})  # frozen dataclass: its __dict__ is still writable
-        if name not in memo:
-            memo[name] = compute(self)
-        return memo[name]
+        if name in memo:
+            return memo[name]
+        value = compute(self)
+        if not _traced(value):
+            memo[name] = value
+        return value
+
+
+def _traced(tree) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
 def features(model: TangentModel, x: jax.Array) -> jax.Array:
