@@ -54,19 +54,31 @@ def main(argv=None) -> dict:
 
     R: dict = {"n_steps": a.n_steps, "device": str(jax.devices()[0]), "n_devices": len(jax.devices()),
                "jax": jax.__version__, "mujoco": mujoco.__version__, "python": platform.python_version()}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save(stage: str):  # after every stage, so that a run cut short keeps what it measured
+        R["last_stage"] = stage
+        tmp = a.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(R, indent=2))
+        tmp.replace(a.out)
+
     t0 = time.perf_counter()
     ds, _ = nd.generate(nd.NaoDataConfig(seed=a.seed, n_traj_per_leg=a.n_traj, points_per_phase=20,
                                          apex=(0.015, 0.045), oversample=2.5, playback=False), progress=False)
     skills, _ = sk.learn_skills(ds, 4, 20, key=jax.random.key(a.seed), n_traj=a.n_traj)
     R["setup_seconds"] = time.perf_counter() - t0
+    save("setup")
 
     rng = np.random.default_rng(a.seed + 1)
     half = [a.n_steps // 2, a.n_steps - a.n_steps // 2]
     parts, gen_s = [], 0.0
     for leg in (0, 1):
         s, g, L, _ = gen.random_step_goals(half[leg], leg, rng)
+        t = time.perf_counter()
         b = gen.generate_steps(skills, leg, s, g)
         jax.block_until_ready(b.qpos)
+        R[f"generation_first_call_s_leg{leg}"] = time.perf_counter() - t
+        save(f"generation leg {leg} first call")
         t = time.perf_counter()
         b = gen.generate_steps(skills, leg, s, g)
         jax.block_until_ready(b.qpos)
@@ -77,6 +89,7 @@ def main(argv=None) -> dict:
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     R["generation_s_per_step_batched"] = gen_s / a.n_steps
     R["generation_ok_fraction"] = float(cat["ok"].mean())
+    save("generation")
 
     if not a.float64:
         jax.config.update("jax_enable_x64", False)  # MJX in float32 from here on
@@ -90,6 +103,7 @@ def main(argv=None) -> dict:
     o = run(*args, opts=opts)
     jax.block_until_ready(o.stable)
     R["mjx_compile_and_first_run_s"] = time.perf_counter() - t
+    save("mjx first call")
     t = time.perf_counter()
     o = run(*args, opts=opts)
     jax.block_until_ready(o.stable)
@@ -111,6 +125,7 @@ def main(argv=None) -> dict:
         "mjx_env_steps_per_s": a.n_steps * env_steps / t_mjx, "env_steps_per_rollout": env_steps,
         "mjx_dtype": str(mx.body_mass.dtype), "sharded": run is ro.rollout_sharded,
     })
+    save("mjx")
     nc = min(a.n_cpu, a.n_steps)
     idx = np.linspace(0, a.n_steps - 1, nc).astype(int)
     c = ro.cpu_outcomes(m, cat["q"][idx, 0], cat["tg"][idx], cat["leg"][idx], cat["goal"][idx], opts)
@@ -122,8 +137,7 @@ def main(argv=None) -> dict:
         "cpu_max_foot_error_diff_m": float(np.nanmax(np.abs(c["foot_error"] - od["foot_error"][idx]))),
         "total_seconds": time.perf_counter() - t0,
     })
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(R, indent=2))
+    save("done")
     print(json.dumps(R, indent=2))
     return R
 
