@@ -24,9 +24,8 @@ def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4
     (no [m, f, D] temporary) in one `lax.map` loop over the points padded to whole chunks, so the
     compiled program does not grow with E (a Python loop over the chunks unrolled one copy per
     chunk: on an H200 at n = 10^4 XLA flagged that compile as very slow and the fit did not
-    finish in 300 s).  At most one chunk: one
-    vectorised call.  Jitted (`edge_terms_jit`): traced eagerly, its ~20 small operations were
-    compiled one by one for every graph size."""
+    finish in 300 s).  At most one chunk: one vectorised call.  Jitted (`edge_terms_jit`): traced
+    eagerly, its ~20 small operations were compiled one by one for every graph size."""
     one = jax.vmap(lambda p: rbf_features(p, centres, width, normalized))
 
     def feat(x):  # [m, D] -> [m, f]: one loop body over chunks of x padded to a multiple of chunk
