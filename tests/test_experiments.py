@@ -216,6 +216,7 @@ def test_nao_walk_tiny_steps_obstacles_mjx(nao_tiny_run):
     ob = m["obstacle"]
     assert ob["n_cases"] <= 1 and ob["kinds"] == ["post"]
     n = ob["n_cases"]
+    assert sum(ob["generation_outcomes"].values()) == 1 and ob["generation_outcomes"].get("ok", 0) == n
     assert m["mjx"]["n_rollouts"] == 2 and m["mjx"]["n_random_steps"] == 2
     assert 0 <= m["mjx"]["stable_fraction"] <= 1 and m["mjx"]["non_finite"] == 0
     mo = m["mjx_obstacle"]

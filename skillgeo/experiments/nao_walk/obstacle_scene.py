@@ -76,10 +76,15 @@ def obstacles(cfg, skills, opts, seed: int):
     s, g = lo.obstacle_steps(cfg.n_obstacle, np.random.default_rng(seed + 5))
     allb = gen.generate_steps(skills, leg, s, g, opts=opts)
     ok = np.nonzero(np.asarray(allb.status) == 0)[0]
+    # why drawn steps make no case (a step is a case only when its generation is certified)
+    drawn = {"n_generated": int(cfg.n_obstacle),
+             "generation_outcomes": {k: v for k, v in gen.outcome_counts(allb).items() if v},
+             "step_length_m": {"case": stats(g[ok, 0] - s[ok, 0]) if ok.size else None,
+                               "refused": stats(np.delete(g[:, 0] - s[:, 0], ok)) if ok.size < len(s) else None}}
     if ok.size == 0:  # no step of the draw generated: no obstacle case (the later stages skip)
         e = np.zeros((0, 0, 3))
         return (Obstacles(allb, None, np.zeros((0, 0, 7)), np.zeros((0, 0, 6)), e, e, e, {}, {}),
-                {"n_cases": 0, "n_generated": int(cfg.n_obstacle)})
+                {"n_cases": 0, **drawn})
     base = jax.tree_util.tree_map(lambda a: a[ok], allb)
     swing = jnp.asarray(base.leg[:, :opts.n_swing])
     ob = lo.place_obstacles(swing, leg, post_radius=cfg.post_radius, post_gap=cfg.obstacle_gap,
@@ -124,7 +129,7 @@ def obstacles(cfg, skills, opts, seed: int):
     def path_len(p):
         return jnp.sum(jnp.linalg.norm(jnp.diff(p, axis=1), axis=-1), axis=1)
 
-    m = {"n_cases": int(len(ok)), "n_generated": int(cfg.n_obstacle), "kinds": list(cfg.obstacle_kinds), "post_radius_m": cfg.post_radius,
+    m = {"n_cases": int(len(ok)), **drawn, "kinds": list(cfg.obstacle_kinds), "post_radius_m": cfg.post_radius,
          "box_height_m": cfg.box_height, "gap_m": cfg.obstacle_gap, "margin_task_m": cfg.obstacle_margin,
          "margin_joint_m": cfg.joint_margin, "endpoint_clearance_m": stats(np.minimum(clear["unconstrained"][:, 0],
                                                                                         clear["unconstrained"][:, -1])),
