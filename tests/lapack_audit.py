@@ -52,15 +52,10 @@ def concurrent_lapack_pairs(hlo: str) -> list[tuple[str, str, str]]:
 
     out = []
     for cname, ins in comps.items():
-        anc: dict[str, set] = {}
-
-        def ancestors(n: str) -> set:
-            if n not in anc:
-                anc[n] = set()
-                anc[n] = set().union(*({o} | ancestors(o) for o in ins[n][0] if o in ins))
-            return anc[n]
-
+        anc: dict[str, set] = {}  # HLO text defines operands before their users: one pass, no recursion
+        for n, (ops, _, _) in ins.items():
+            anc[n] = set().union(*({o} | anc.get(o, set()) for o in ops if o in ins))
         carriers = [n for n, (_, calls, lap) in ins.items() if lap or any(has_lapack(c) for c in calls if c in comps)]
         out += [(cname, a, b) for a, b in itertools.combinations(carriers, 2)
-                if a not in ancestors(b) and b not in ancestors(a)]
+                if a not in anc[b] and b not in anc[a]]
     return out
