@@ -2,7 +2,7 @@
 float32, on the synthetic sum-of-sines manifold of `benchmarks.run`.  Per n: graph seconds and edge
 count, the fit's first call (compiles) and second call, its iterations and residual, whether theta
 is finite, and the device's peak memory where the backend reports it.  The JSON is rewritten after
-each n, so a run cut off by a time limit keeps what it measured.
+each stage (graph, first call, second call), so a run cut off by a time limit keeps what it measured.
 
     python -m benchmarks.bench_fit_gpu [--ns 10000,100000] --out results/fit_gpu_<card>.json
 """
@@ -36,15 +36,17 @@ def main(argv=None):
         E = np.asarray(sg.neighborhood_graph(X))
         row = {"n": n, "D": 30, "dim": 6, "n_rbf": 40, "restarts": 8, "n_edges": int(len(E)),
                "graph_s": time.perf_counter() - t}
+        R["rows"].append(row)
+        out.write_text(json.dumps(R, indent=1))
         for name, key in (("first_call_s", 0), ("run_s", 1)):
             t = time.perf_counter()
             m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)
             jax.block_until_ready(m.theta)
             row[name] = time.perf_counter() - t
+            out.write_text(json.dumps(R, indent=1))
         row.update(iterations=int(m.diagnostics.n_iter), residual=float(m.diagnostics.residual),
                    finite=bool(np.isfinite(np.asarray(m.theta)).all()),
                    peak_bytes=(dev.memory_stats() or {}).get("peak_bytes_in_use"))
-        R["rows"].append(row)
         print(json.dumps(row), flush=True)
         out.write_text(json.dumps(R, indent=1))
     return R
