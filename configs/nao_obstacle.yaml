@@ -20,6 +20,7 @@ nao_walk:
   n_shift: 16
   min_apex: 0.015
   n_obstacle: 16
+  obstacle_rounds: 1     # >1: further draws of n_obstacle steps until n_obstacle generate (refusals are counted)
   ball_radius: 0.015     # the former ball scene's (unused by the experiment)
   ball_margin: 0.01
   obstacle_kinds: [post] # skillgeo.robots.nao.leg_obstacles: a post beside the start foot; box: a low box ahead of the support foot

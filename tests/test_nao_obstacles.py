@@ -182,3 +182,34 @@ def test_mjx_scene_contacts_agree_with_cpu(data_step):
         assert (o["contact_steps"][k] > 0) == (r["contact_steps"] > 0), (k, o["contact_steps"][k], r["contact_steps"])
         assert abs(o["foot_error"][k] - r["foot_error"]) < 1e-3
     assert o["contact_steps"][0] > 0 and o["contact_steps"][1] == 0
+
+
+def test_obstacle_draws_repeat_until_enough_cases_generate(monkeypatch):
+    """`obstacle_rounds`: drawn steps whose generation is refused are replaced by further draws of the
+    same size (one compiled generator), until n_obstacle cases generate or the rounds run out; one
+    round is the plain draw.  The generator is a stand-in with scripted statuses."""
+    import dataclasses
+
+    from skillgeo.experiments.nao_walk.config import NaoWalkConfig
+    from skillgeo.experiments.nao_walk.obstacle_scene import draw_steps
+    from skillgeo.robots.nao import generate as gen
+
+    script = iter([[0, 6, 6, 0], [6, 0, 6, 0], [0, 0, 0, 0]])
+    sizes = []
+
+    def fake(skills, leg, s, g, opts=None):
+        sizes.append(len(s))
+        st_ = jnp.asarray(next(script), jnp.int32)
+        return gen.StepBatch(*([st_] * 12))
+
+    monkeypatch.setattr(gen, "generate_steps", fake)
+    cfg = dataclasses.replace(NaoWalkConfig(), n_obstacle=4, obstacle_rounds=3)
+    s, g, b = draw_steps(cfg, None, 0, None, np.random.default_rng(0))
+    assert sizes == [4, 4] and s.shape == (8, 2) and g.shape == (8, 2)  # 2 + 2 cases: a third draw not needed
+    np.testing.assert_array_equal(np.asarray(b.status), [0, 6, 6, 0, 6, 0, 6, 0])
+    rng = np.random.default_rng(0)  # the same rng, continued: the same targets as two plain draws
+    np.testing.assert_array_equal(s, np.concatenate([lo.obstacle_steps(4, rng)[0] for _ in range(2)]))
+    script = iter([[6, 6, 6, 0]])
+    sizes.clear()
+    s, _, b = draw_steps(dataclasses.replace(cfg, obstacle_rounds=1), None, 0, None, np.random.default_rng(0))
+    assert sizes == [4] and len(s) == 4  # one round: the plain draw, whatever generates

@@ -24,7 +24,9 @@ class NaoWalkConfig:
     CPU in a few minutes; ``n_steps=4096`` for a GPU.
 
     Obstacles (:mod:`skillgeo.robots.nao.leg_obstacles`): ``n_obstacle`` left steps that move the foot
-    out, each with the ``obstacle_kinds`` of: a post of ``post_radius`` ("post") and a low box of
+    out are drawn; the ones whose generation is certified are the cases (``obstacle_rounds`` > 1:
+    up to that many draws of ``n_obstacle`` steps, until ``n_obstacle`` cases generate, the first
+    ``n_obstacle`` of them kept; every refused draw is counted in ``generation_outcomes``), each with the ``obstacle_kinds`` of: a post of ``post_radius`` ("post") and a low box of
     ``box_height`` ("box"; it sits in a 6 mm notch, below the swing foot's MuJoCo tracking error), each ``obstacle_gap``
     from the start and goal footprints; the task-space method keeps every leg geom ``obstacle_margin``
     away, the joint-space method's obstacle points are the poses within ``joint_margin`` (Algorithm 1,
@@ -55,6 +57,7 @@ class NaoWalkConfig:
     n_shift: int = field(default=16, metadata={"range": (3, 1000)})
     min_apex: float = field(default=0.015, metadata={"range": (0.0, 0.2)})
     n_obstacle: int = field(default=8, metadata={"range": (0, 10**6)})
+    obstacle_rounds: int = field(default=1, metadata={"range": (1, 100)})
     ball_radius: float = field(default=0.015, metadata={"range": (1e-4, 0.2)})
     ball_margin: float = field(default=0.01, metadata={"range": (0.0, 0.2)})
     obstacle_kinds: tuple[str, ...] = field(default=("post",), metadata={"choices": ("post", "box")})

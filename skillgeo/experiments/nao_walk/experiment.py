@@ -17,7 +17,7 @@ import time
 from skillgeo.experiments.context import JSON, PICKLE
 from skillgeo.experiments.nao_walk.config import NaoWalkConfig
 
-__all__ = ["run"]
+__all__ = ["run", "load_skills"]
 
 
 def _save_data(folder, value) -> None:
@@ -44,7 +44,9 @@ def _save_skills(folder, value) -> None:
     PICKLE[0](folder, (list(skills.models), skills.info, graphs, m))
 
 
-def _load_skills(folder):
+def load_skills(folder):
+    """(SkillSet, graphs, metrics) of a run's ``stages/learn`` checkpoint folder (the four skill
+    manifolds as `skillgeo.save` files)."""
     import skillgeo as sg
     from skillgeo.robots.nao.skills import SkillSet
 
@@ -54,7 +56,7 @@ def _load_skills(folder):
 
 # (save, load) of the stages whose results are datasets (.npz) and skill manifolds (skillgeo.save)
 _DATA_IO = (_save_data, _load_data)
-_SKILLS_IO = (_save_skills, _load_skills)
+_SKILLS_IO = (_save_skills, load_skills)
 
 
 def run(cfg: NaoWalkConfig, ctx) -> dict:

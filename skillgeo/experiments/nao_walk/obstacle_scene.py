@@ -28,7 +28,7 @@ import numpy as np
 
 from skillgeo.experiments.nao_walk.summary import stats
 
-__all__ = ["Obstacles", "obstacles", "play_inputs", "mjx_obstacles", "scene_validation", "METHODS"]
+__all__ = ["Obstacles", "obstacles", "draw_steps", "play_inputs", "mjx_obstacles", "scene_validation", "METHODS"]
 
 #: the swings played per obstacle case, in rollout order
 METHODS = ("unconstrained", "joint", "task")
@@ -63,6 +63,25 @@ class Obstacles:
         return self.base if method == "unconstrained" else self.steps[method]
 
 
+def draw_steps(cfg, skills, leg: int, opts, rng: np.random.Generator):
+    """(start [k, 2], goal [k, 2], StepBatch of k): ``cfg.n_obstacle`` drawn obstacle steps, generated,
+    and while fewer than ``cfg.n_obstacle`` generate and fewer than ``cfg.obstacle_rounds`` draws ran,
+    another ``cfg.n_obstacle`` from the same rng (the same batch size: one compiled generator)."""
+    from skillgeo.robots.nao import generate as gen
+    from skillgeo.robots.nao import leg_obstacles as lo
+
+    parts = []
+    while True:
+        s, g = lo.obstacle_steps(cfg.n_obstacle, rng)
+        parts.append((s, g, gen.generate_steps(skills, leg, s, g, opts=opts)))
+        n_ok = sum(int(np.sum(np.asarray(b.status) == 0)) for _, _, b in parts)
+        if n_ok >= cfg.n_obstacle or len(parts) >= cfg.obstacle_rounds:
+            break
+    cat = lambda *a: np.concatenate([np.asarray(x) for x in a])  # noqa: E731
+    return (cat(*(p[0] for p in parts)), cat(*(p[1] for p in parts)),
+            jax.tree_util.tree_map(lambda *a: jnp.asarray(cat(*a)), *(p[2] for p in parts)))
+
+
 def obstacles(cfg, skills, opts, seed: int):
     """``cfg.n_obstacle`` obstacle steps (targets from ``default_rng(seed + 5)``; the pool of joint-space
     candidates from ``default_rng(seed + 3)``), their obstacles and both avoidance methods:
@@ -73,14 +92,14 @@ def obstacles(cfg, skills, opts, seed: int):
     from skillgeo.robots.nao import scene
 
     leg = 0
-    s, g = lo.obstacle_steps(cfg.n_obstacle, np.random.default_rng(seed + 5))
-    allb = gen.generate_steps(skills, leg, s, g, opts=opts)
-    ok = np.nonzero(np.asarray(allb.status) == 0)[0]
+    s, g, allb = draw_steps(cfg, skills, leg, opts, np.random.default_rng(seed + 5))
+    refused = np.asarray(allb.status) != 0
+    ok = np.nonzero(~refused)[0][:cfg.n_obstacle]
     # why drawn steps make no case (a step is a case only when its generation is certified)
-    drawn = {"n_generated": int(cfg.n_obstacle),
+    drawn = {"n_generated": int(len(s)), "draw_rounds": int(len(s) // max(cfg.n_obstacle, 1)),
              "generation_outcomes": {k: v for k, v in gen.outcome_counts(allb).items() if v},
              "step_length_m": {"case": stats(g[ok, 0] - s[ok, 0]) if ok.size else None,
-                               "refused": stats(np.delete(g[:, 0] - s[:, 0], ok)) if ok.size < len(s) else None}}
+                               "refused": stats((g[:, 0] - s[:, 0])[refused]) if refused.any() else None}}
     if ok.size == 0:  # no step of the draw generated: no obstacle case (the later stages skip)
         e = np.zeros((0, 0, 3))
         return (Obstacles(allb, None, np.zeros((0, 0, 7)), np.zeros((0, 0, 6)), e, e, e, {}, {}),
