@@ -30,18 +30,14 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
-    import yaml
-
+    from skillgeo.experiments.config import parse_config, read_yaml
     from skillgeo.experiments.nao_walk import obstacle_scene, stages
-    from skillgeo.experiments.nao_walk.config import NaoWalkConfig
     from skillgeo.experiments.nao_walk.experiment import load_skills
 
     run = Path(a.run)
-    raw = yaml.safe_load((run / "config.yaml").read_text())
-    fields = {f.name for f in dataclasses.fields(NaoWalkConfig)}
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in raw["nao_walk"].items() if k in fields}
-    cfg = dataclasses.replace(NaoWalkConfig(**kw), n_obstacle=a.cases, obstacle_rounds=a.rounds)
-    seed = raw.get("seed", 0) if a.seed is None else a.seed
+    full = parse_config(read_yaml((run / "config.yaml").read_text(), str(run / "config.yaml")))
+    cfg = dataclasses.replace(full.params, n_obstacle=a.cases, obstacle_rounds=a.rounds)
+    seed = full.seed if a.seed is None else a.seed
     skills, _, _ = load_skills(run / "stages" / "learn")
     out, R = Path(a.out), {"run": str(run), "cases": a.cases, "rounds": a.rounds, "seed": seed,
                            "device": jax.devices()[0].device_kind, "seconds": {}}
