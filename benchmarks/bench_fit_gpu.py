@@ -22,14 +22,32 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--ns", default="10000,100000")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--graph-only", action="store_true", help="time the graph (and --check-n) only")
+    ap.add_argument("--check-n", type=int, default=0,
+                    help="also build the graph at this n with the k-d tree and check it is the same")
     a = ap.parse_args(argv)
     import skillgeo as sg
     from benchmarks.run import sines_manifold
 
     dev = jax.devices()[0]
-    R = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__, "rows": []}
+    from skillgeo.manifold.neighbors import resolve_method
+
+    R = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
+         "graph_method": resolve_method("auto"), "rows": []}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if a.check_n:
+        X = sines_manifold(a.check_n, 30, 6)
+        chk = {"n": a.check_n}
+        for m in ("auto", "kdtree"):
+            t = time.perf_counter()
+            chk[m] = np.asarray(sg.neighborhood_graph(X, method=m))
+            chk[m + "_s"] = time.perf_counter() - t
+        chk["n_edges"] = int(len(chk["kdtree"]))
+        chk["same_edges"] = bool(np.array_equal(chk.pop("auto"), chk.pop("kdtree")))
+        R["kdtree_check"] = chk
+        print(json.dumps(chk), flush=True)
+        out.write_text(json.dumps(R, indent=1))
     for n in (int(v) for v in a.ns.split(",")):
         X = sines_manifold(n, 30, 6)
         t = time.perf_counter()
@@ -37,7 +55,10 @@ def main(argv=None):
         row = {"n": n, "D": 30, "dim": 6, "n_rbf": 40, "restarts": 8, "n_edges": int(len(E)),
                "graph_s": time.perf_counter() - t}
         R["rows"].append(row)
+        print(json.dumps(row), flush=True)
         out.write_text(json.dumps(R, indent=1))
+        if a.graph_only:
+            continue
         for name, key in (("first_call_s", 0), ("run_s", 1)):
             t = time.perf_counter()
             m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)

@@ -14,9 +14,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, minimum_spanning_tree, shortest_path
-from scipy.spatial import cKDTree
 
 from skillgeo._checks import as_finite_array
+from skillgeo.manifold.neighbors import knn, radius_pairs, resolve_method
 
 __all__ = ["GraphInfo", "neighborhood_graph", "edge_lengths", "shortest_path_predecessors"]
 
@@ -41,7 +41,7 @@ def _temporal_pairs(traj: np.ndarray) -> np.ndarray:
     return np.stack([i, i + 1], axis=1)
 
 
-def _bottleneck_radius(tree: cKDTree, points: np.ndarray, forced: np.ndarray) -> tuple[float, np.ndarray]:
+def _bottleneck_radius(points: np.ndarray, forced: np.ndarray, method: str) -> tuple[float, np.ndarray]:
     """(r, d_nn): the smallest radius r for which {||p_i - p_j|| <= r} plus `forced` is connected,
     and every point's nearest-neighbour distance d_nn [n] (the second column of the k-NN query).
 
@@ -52,7 +52,7 @@ def _bottleneck_radius(tree: cKDTree, points: np.ndarray, forced: np.ndarray) ->
     n = len(points)
     k = min(n, 16)
     while True:
-        dist, idx = tree.query(points, k=k, workers=-1)
+        dist, idx = knn(points, k, method=method)
         rows = np.repeat(np.arange(n), k - 1)
         cols = idx[:, 1:].ravel()
         w = dist[:, 1:].ravel()
@@ -83,6 +83,7 @@ def neighborhood_graph(
     start_radius: float | None = None,
     growth: float = 1.05,
     return_info: bool = False,
+    method: str = "auto",
 ):
     """Symmetric neighbourhood graph of the samples, as undirected edges.
 
@@ -101,6 +102,9 @@ def neighborhood_graph(
         value of the schedule start_radius * growth**k that reaches the minimum
         spanning tree's longest edge (with temporal edges free).
       return_info: also return a `GraphInfo` with the radius used.
+      method: how neighbours are found, ``"kdtree"`` (scipy), ``"dense"`` (blocked distance
+        matrices in JAX, for an accelerator) or ``"auto"`` (dense on a GPU, the k-d tree on the
+        CPU). Both give the same graph to the last bit (`skillgeo.manifold.neighbors`).
 
     Returns:
       edges: int array [E, 2] with i < j, sorted, no self loops (each undirected
@@ -129,9 +133,9 @@ def neighborhood_graph(
     if growth <= 1.0:
         raise ValueError(f"growth: must be > 1, got {growth}")
 
-    tree = cKDTree(P)
+    method = resolve_method(method)
     if radius is None:
-        r_star, d_nn = _bottleneck_radius(tree, P, forced)
+        r_star, d_nn = _bottleneck_radius(P, forced, method)
         if start_radius is None:
             start_radius = float(d_nn.max())
             if len(forced):
@@ -149,8 +153,8 @@ def neighborhood_graph(
         if not np.isfinite(radius) or radius <= 0:
             raise ValueError(f"radius: must be a positive finite number, got {radius}")
 
-    pairs = tree.query_pairs(radius * (1 + 1e-12), output_type="ndarray")
-    allp = np.concatenate([pairs.reshape(-1, 2), forced]).astype(np.int64)
+    pairs = radius_pairs(P, radius * (1 + 1e-12), method=method)
+    allp = np.concatenate([pairs, forced]).astype(np.int64)
     allp = np.sort(allp, axis=1)
     allp = allp[allp[:, 0] != allp[:, 1]]
     # unique rows sorted by (i, j), as np.unique(axis=0) gave them: a sort of the int64 codes
