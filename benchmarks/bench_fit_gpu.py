@@ -27,6 +27,7 @@ def main(argv=None):
                     help="also build the graph at this n with the k-d tree and check it is the same")
     a = ap.parse_args(argv)
     import skillgeo as sg
+    from benchmarks.bench_core import CompileMeter
     from benchmarks.run import sines_manifold
 
     dev = jax.devices()[0]
@@ -60,10 +61,12 @@ def main(argv=None):
         if a.graph_only:
             continue
         for name, key in (("first_call_s", 0), ("run_s", 1)):
-            t = time.perf_counter()
-            m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)
-            jax.block_until_ready(m.theta)
-            row[name] = time.perf_counter() - t
+            with CompileMeter() as cm:
+                t = time.perf_counter()
+                m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)
+                jax.block_until_ready(m.theta)
+                row[name] = time.perf_counter() - t
+            row[name.replace("_s", "") + "_compile"] = cm.as_dict()
             out.write_text(json.dumps(R, indent=1))
         row.update(iterations=int(m.diagnostics.n_iter), residual=float(m.diagnostics.residual),
                    finite=bool(np.isfinite(np.asarray(m.theta)).all()),
