@@ -29,6 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
+from skillgeo._jit import jit
+
 __all__ = ["METHODS", "knn", "radius_pairs", "resolve_method", "pair_distances"]
 
 METHODS = ("auto", "kdtree", "dense")
@@ -90,10 +92,10 @@ def _blocks(P, block):
 
 def _block_sqdist(a, asq, Pc, sq):
     """[B, n] squared distances of block rows a [B, D] to every point (expanded form)."""
-    return asq[:, None] + sq[None, :] - 2.0 * jnp.matmul(a, Pc.T, precision="highest")
+    return asq[:, None] + sq[None, :] - 2.0 * a @ Pc.T
 
 
-@functools.partial(jax.jit, static_argnames=("k", "block"))
+@functools.partial(jit, static_argnames=("k", "block"))
 def _dense_knn(P, k: int, block: int):
     Pc, sq, rows, rsq, _ = _blocks(P, block)
 
@@ -107,7 +109,7 @@ def _dense_knn(P, k: int, block: int):
     return d2.reshape(-1, k)[:n], idx.reshape(-1, k)[:n]
 
 
-@functools.partial(jax.jit, static_argnames=("block",))
+@functools.partial(jit, static_argnames=("block",))
 def _dense_pair_counts(P, thr, block: int):
     Pc, sq, rows, rsq, ids = _blocks(P, block)
     cols = jnp.arange(P.shape[0])
@@ -120,7 +122,7 @@ def _dense_pair_counts(P, thr, block: int):
     return jax.lax.map(one, (rows, rsq, ids))
 
 
-@functools.partial(jax.jit, static_argnames=("block", "cap"))
+@functools.partial(jit, static_argnames=("block", "cap"))
 def _dense_pair_lists(P, thr, block: int, cap: int):
     Pc, sq, rows, rsq, ids = _blocks(P, block)
     n = P.shape[0]
