@@ -116,15 +116,25 @@ def baseline_predictor(base_rows):
     return predict
 
 
-def bench_graph(sg, n=100_000, D=12, dim=4):
+def bench_graph(sg, n=100_000, D=12, dim=4, methods=("auto",)):
+    """The neighbourhood graph of n sines-manifold samples in R^D, per neighbour-search method
+    (`skillgeo.manifold.neighbors`): seconds, edges, peak memory; with several methods, whether
+    they gave the same edges."""
     from benchmarks.run import MemoryMeter, sines_manifold
 
     X = sines_manifold(n, D, dim)
-    with MemoryMeter() as mm:
-        t = time.perf_counter()
-        E = sg.neighborhood_graph(X)
-        s = time.perf_counter() - t
-    return {"n": n, "D": D, "dim": dim, "graph_s": s, "n_edges": int(len(E)), **mm.result, "met_10s": s <= 10.0}
+    rows, edges = [], []
+    for m in methods:
+        with MemoryMeter() as mm:
+            t = time.perf_counter()
+            E = sg.neighborhood_graph(X, method=m)
+            s = time.perf_counter() - t
+        edges.append(E)
+        rows.append({"method": m, "graph_s": s, "n_edges": int(len(E)), **mm.result, "met_10s": s <= 10.0})
+    out = {"n": n, "D": D, "dim": dim, **rows[0]}
+    if len(rows) > 1:
+        out.update(methods=rows, same_edges=all(np.array_equal(edges[0], e) for e in edges[1:]))
+    return out
 
 
 def bench_memory(sg, ns, chunk):
@@ -180,6 +190,9 @@ def main(argv=None):
     ap.add_argument("--baseline-max-s", type=float, default=25.0)
     ap.add_argument("--tangent-tol", type=float, default=1e-4)
     ap.add_argument("--only", default="sweeps,targets,memory,graph")
+    ap.add_argument("--graph-n", type=int, default=100_000)
+    ap.add_argument("--graph-D", type=int, default=12)
+    ap.add_argument("--graph-methods", default="auto", help="comma list of neighborhood_graph methods")
     ap.add_argument("--max-iter", type=int, default=None,
                     help="targets and sweeps: exactly this many alternations (tol=0) for both, per-alternation costs")
     a = ap.parse_args(argv)
@@ -232,7 +245,8 @@ def main(argv=None):
         R["memory"] = bench_memory(sg, (1000, 4000, 16000), 4096)
         save()
     if "graph" in only:
-        R["graph"] = bench_graph(sg)
+        key = "graph" if (a.graph_n, a.graph_D) == (100_000, 12) else f"graph_n{a.graph_n}_D{a.graph_D}"
+        R[key] = bench_graph(sg, a.graph_n, a.graph_D, methods=tuple(a.graph_methods.split(",")))
         save()
     return R
 

@@ -5,19 +5,22 @@ Two back ends return the same answer:
 * ``"kdtree"``: scipy's `cKDTree` (fast in a few dimensions; in D = 30 its cost grows towards n^2
   with a large constant: 113 s for the 100,000-sample graph on the 2-core CPU).
 * ``"dense"``: squared distances ||a||^2 + ||b||^2 - 2 a.b of a block of rows against all points,
-  in float64, one `lax.map` over row blocks inside one jitted program (matrix products: a GPU does
-  the n = 100,000, D = 30 graph in seconds).  The block candidates (the k + 8 smallest, or every pair
+  in float64, one `lax.map` over row blocks inside one jitted program (matrix products: 3e11
+  multiply-adds for the n = 100,000, D = 30 graph, well under a second at a GPU's float64 peak;
+  not yet timed on one, see `benchmarks/bench_fit_gpu.py --graph-only`).  The block candidates (the k + 8 smallest, or every pair
   under the radius plus a margin) are then re-measured exactly on the host and filtered, so the
-  result is the k-d tree's: distances are sqrt of the squared differences summed in coordinate order
-  (cKDTree's arithmetic), and a candidate set is used only when a rounding bound proves that no
+  result is the k-d tree's: distances are re-measured in cKDTree's own arithmetic (`pair_distances`),
+  and a candidate set is used only when a rounding bound proves that no
   point outside it can qualify; the few rows where it cannot are asked of the k-d tree.
 
 The rounding bound: the dense squared distance differs from the exact one by at most
 delta = 64 (D + 8) eps max_i (||p_i||^2 + ||p_i - c||^2) (c the centroid the blocks are measured
 from), far above the usual (D + 3) eps (||a|| + ||b||)^2 error analysis of the expanded form.
 
-``"auto"`` picks ``"dense"`` when JAX's default device is an accelerator, else ``"kdtree"`` (on the
-2-core CPU the tree stays faster; see `benchmarks/bench_fit_scaling.py --only graph`).
+``"auto"`` picks ``"dense"`` when JAX's default device is an accelerator, else ``"kdtree"``: on the
+2-core CPU the tree stays faster (XLA:CPU's top_k dominates the dense k-NN), measured by
+``python -m benchmarks.bench_fit_scaling --only graph --graph-n 20000 --graph-D 30
+--graph-methods kdtree,dense``.
 """
 
 from __future__ import annotations
