@@ -112,32 +112,26 @@ def _dense_knn(P, k: int, block: int):
     return d2.reshape(-1, k)[:n], idx.reshape(-1, k)[:n]
 
 
-@functools.partial(jit, static_argnames=("block",))
-def _dense_pair_counts(P, thr, block: int):
+def _pair_masks(P, thr, block: int, per_block):
+    """per_block(mask) over the row blocks, mask [B, n]: pairs i < j with dense d2 <= thr."""
     Pc, sq, rows, rsq, ids = _blocks(P, block)
     cols = jnp.arange(P.shape[0])
 
     def one(args):
         a, asq, r = args
-        m = (_block_sqdist(a, asq, Pc, sq) <= thr) & (cols[None, :] > r[:, None])
-        return jnp.sum(m, dtype=jnp.int64)
+        return per_block((_block_sqdist(a, asq, Pc, sq) <= thr) & (cols[None, :] > r[:, None]))
 
     return jax.lax.map(one, (rows, rsq, ids))
+
+
+@functools.partial(jit, static_argnames=("block",))
+def _dense_pair_counts(P, thr, block: int):
+    return _pair_masks(P, thr, block, lambda m: jnp.sum(m, dtype=jnp.int64))
 
 
 @functools.partial(jit, static_argnames=("block", "cap"))
 def _dense_pair_lists(P, thr, block: int, cap: int):
-    Pc, sq, rows, rsq, ids = _blocks(P, block)
-    n = P.shape[0]
-    cols = jnp.arange(n)
-
-    def one(args):
-        a, asq, r = args
-        m = (_block_sqdist(a, asq, Pc, sq) <= thr) & (cols[None, :] > r[:, None])
-        (flat,) = jnp.nonzero(m.ravel(), size=cap, fill_value=-1)
-        return flat
-
-    return jax.lax.map(one, (rows, rsq, ids))
+    return _pair_masks(P, thr, block, lambda m: jnp.nonzero(m.ravel(), size=cap, fill_value=-1)[0])
 
 
 def knn(P, k: int, *, method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
