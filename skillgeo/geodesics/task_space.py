@@ -64,7 +64,9 @@ at most QP_ROUNDS x QP_NEWTON Cholesky factorisations of size (n-2) d (skipping 
 bench_core's constrained batch of 64 1.5x faster on the CPU, float32, bit-identical), the anchor's [n, N] distances.
 The per-row products (row gradients in tangent coordinates, A t, w U^T U, U^T y) are written as
 multiply-and-sum, not einsums: XLA:CPU runs a batched product with d-sized outputs as many tiny matrix
-products (bench_core's single constrained path 34 -> 27 ms, batch of 64 1.2x faster).
+products (bench_core's single constrained path 34 -> 27 ms, batch of 64 1.2x faster); their sums over a
+non-minor axis (the Newton blocks' K rows, the frames' D) by `halving_sum` (the constrained batch of 64 1.6x
+faster again, `benchmarks/results/core_cpu_ab_halving.json`; the same statuses, lengths within float32 rounding).
 """
 
 from __future__ import annotations
@@ -137,6 +139,17 @@ class TaskPathResult:
     err_manifold: jax.Array
     off_manifold: jax.Array
     optimality: jax.Array
+
+
+def halving_sum(x: jax.Array, axis: int) -> jax.Array:
+    """x summed over one axis by pairwise halving (log2 of its size in slice-and-add steps that fuse into one
+    loop).  XLA:CPU reduces a non-minor axis with a scalar loop: the QP's Newton blocks (K rows of d x d outer
+    products summed per path row) took 3.8 ms for bench_core's constrained batch of 64 as `jnp.sum`, 0.3 ms so."""
+    x = jnp.moveaxis(x, axis, 0)
+    while x.shape[0] > 1:
+        h = x.shape[0] // 2
+        x = jnp.concatenate([x[:h] + x[h:2 * h], x[2 * h:]]) if x.shape[0] % 2 else x[:h] + x[h:]
+    return x[0]
 
 
 def constraint_values(constraint: Callable, path: jax.Array, data: Any) -> jax.Array:
@@ -232,8 +245,8 @@ class TaskSpaceConstrained:
         # (an endpoint is fixed: its part is 0)
         wl = np.concatenate([np.ones(n - 2), 0.5 * (np.arange(n - 1) > 0)])
         wr = np.concatenate([np.zeros(n - 2), 0.5 * (np.arange(1, n) < n - 1)])
-        GL = jnp.sum(J[..., None] * Q[il][:, None], axis=2) * jnp.asarray(wl, p.dtype)[:, None, None]
-        GR = jnp.sum(J[..., None] * Q[ir][:, None], axis=2) * jnp.asarray(wr, p.dtype)[:, None, None]
+        GL = halving_sum(J[..., None] * Q[il][:, None], axis=2) * jnp.asarray(wl, p.dtype)[:, None, None]
+        GR = halving_sum(J[..., None] * Q[ir][:, None], axis=2) * jnp.asarray(wr, p.dtype)[:, None, None]
         nrm = jnp.sqrt(jnp.sum(GL * GL, -1) + jnp.sum(GR * GR, -1))  # [2n-3, K]
         use = jnp.isfinite(h) & jnp.isfinite(nrm) & (nrm > 0)
         inv = jnp.where(use, 1.0 / jnp.where(use, nrm, 1.0), 0.0)
@@ -251,8 +264,8 @@ class TaskSpaceConstrained:
         Qi = Q[1:-1]
         # energy sum_j ||d_j + Q_{j+1} t_{j+1} - Q_j t_j||^2: gradient 2 Q_i^T (2 q_i - q_{i-1} - q_{i+1}),
         # Hessian blocks 4 I (+ damping) on the diagonal, -2 Q_i^T Q_{i+1} beside it
-        g = 2.0 * jnp.sum(Qi * (2.0 * p[1:-1] - p[:-2] - p[2:])[..., None], axis=1).reshape(-1)
-        off = -2.0 * jnp.sum(Qi[:-1, :, :, None] * Qi[1:, :, None, :], axis=1)  # [m-1, d, d]
+        g = 2.0 * halving_sum(Qi * (2.0 * p[1:-1] - p[:-2] - p[2:])[..., None], axis=1).reshape(-1)
+        off = -2.0 * halving_sum(Qi[:-1, :, :, None] * Qi[1:, :, None, :], axis=1)  # [m-1, d, d]
         UL, UR, c, use = rows.UL, rows.UR, rows.c, rows.use
         rho = RHO * 4.0
         # rows r < m are interior point r's own (UR = 0); row m + j is segment j's midpoint, whose left
@@ -278,9 +291,9 @@ class TaskSpaceConstrained:
         def newton(act, y):  # the AL's minimiser in t for fixed multipliers (piecewise quadratic) on active rows act
             w = jnp.where(act, rho, 0.0)  # [2n-3, K]
             wUL, wUR = w[..., None] * UL, w[..., None] * UR
-            BLL = jnp.sum(wUL[..., :, None] * UL[..., None, :], axis=1)
-            BRR = jnp.sum(wUR[..., :, None] * UR[..., None, :], axis=1)
-            BLR = jnp.sum(wUL[..., :, None] * UR[..., None, :], axis=1)
+            BLL = halving_sum(wUL[..., :, None] * UL[..., None, :], axis=1)
+            BRR = halving_sum(wUR[..., :, None] * UR[..., None, :], axis=1)
+            BLR = halving_sum(wUL[..., :, None] * UR[..., None, :], axis=1)
             diag = (BLL[:m] + BLL[m + 1:]) + BRR[m:-1] + (4.0 + mu) * jnp.eye(d, dtype=dt)  # [m, d, d]
             upper = off + BLR[m + 1:-1]  # [m-1, d, d] block (i, i + 1)
             H = jnp.zeros((m, m, d, d), dt)
