@@ -224,6 +224,9 @@ def test_nao_walk_tiny_steps_obstacles_mjx(nao_tiny_run):
     if n:  # the obstacle swings in MJX with colliding obstacles (skillgeo.robots.nao.scene_mjx)
         assert {"unconstrained", "joint", "task", "feedforward", "compile_s", "run_s"} <= set(mo)
         assert all(0 <= mo[k]["cases_with_contact"] <= n and 0 <= mo[k]["stable"] <= n for k in ("unconstrained", "joint", "task"))
+        for k in ("joint_space_points", "task_space_fk"):  # per case, to join with the scenes' contacts and falls
+            per = ob[k]["status_per_case"]
+            assert len(per) == n and {str(v): per.count(v) for v in set(per)} == ob[k]["status_counts"]
     assert m["cpu_agreement"]["n"] == 2 and m["cpu_agreement"]["agreement_rate"] == 1.0
     assert m["figures"] == ["fig4_neighbourhood_graphs.png", "fig5_generated_swings.png", "fig6_obstacle.png",
                             "outcomes_by_length_width.png"]

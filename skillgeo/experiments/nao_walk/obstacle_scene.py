@@ -103,7 +103,7 @@ def obstacles(cfg, skills, opts, seed: int):
     if ok.size == 0:  # no step of the draw generated: no obstacle case (the later stages skip)
         e = np.zeros((0, 0, 3))
         return (Obstacles(allb, None, np.zeros((0, 0, 7)), np.zeros((0, 0, 6)), e, e, e, {}, {}),
-                {"n_cases": 0, **drawn})
+                {"n_cases": 0, **drawn, "kinds": list(cfg.obstacle_kinds)})
     base = jax.tree_util.tree_map(lambda a: a[ok], allb)
     swing = jnp.asarray(base.leg[:, :opts.n_swing])
     ob = lo.place_obstacles(swing, leg, post_radius=cfg.post_radius, post_gap=cfg.obstacle_gap,
@@ -140,7 +140,7 @@ def obstacles(cfg, skills, opts, seed: int):
         m = {"leg_clearance_m": stats(clear[k].min(1)), "apex_m": stats(soles[k][:, :, 2].max(1)),
              "hit_cases_leg_proxies": int((clear[k].min(1) < 0).sum())}
         if res is not None:
-            m.update({"status_counts": _counts(res.status),
+            m.update({"status_counts": _counts(res.status), "status_per_case": [int(v) for v in np.asarray(res.status)],
                       "length_ratio": stats(np.asarray(res.length) / np.asarray(path_len(swing))),
                       "seconds_incl_compile": secs})
         return m

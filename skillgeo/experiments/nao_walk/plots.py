@@ -73,6 +73,12 @@ def _fig6(out: Path, obst) -> str:
     from matplotlib.patches import Circle, Rectangle
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    if obst.n == 0:  # no drawn step generated a certified swing: no case to draw (the metrics say why)
+        for ax in axes:
+            ax.text(0.5, 0.5, "no obstacle case\n(no drawn step generated)", ha="center", va="center",
+                    transform=ax.transAxes)
+            ax.set_axis_off()
+        return _save(fig, out / "fig6_obstacle.png")
     k = 0
     lab = {"unconstrained": ("unconstrained", "r--"), "joint": ("joint-space points (Alg. 1) + lift", "g-"),
            "task": ("task space via FK", "b-")}
