@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import skillgeo as sg
-from skillgeo.geodesics.task_space import TaskSpaceConstrained, task_space_path
+from skillgeo.geodesics.task_space import TaskSpaceConstrained, halving_sum, task_space_path
 from skillgeo.status import Status
 
 
@@ -179,3 +179,9 @@ def test_qp_step_equals_the_dense_fixed_schedule(cap_model, run, r):
         np.testing.assert_allclose(np.asarray(t), t_ref, rtol=0, atol=1e-10 * max(1.0, np.abs(t_ref).max()))
         np.testing.assert_allclose(np.asarray(lam), lam_ref, rtol=0, atol=1e-9 * max(1.0, np.abs(lam_ref).max()))
         assert np.abs(t_ref).max() > 1e-3  # a real step, not zeros on both sides
+
+
+@pytest.mark.parametrize("shape,axis", [((1, 3), 0), ((7, 4, 3), 1), ((5, 8, 4, 4), 1), ((3, 2, 12, 4), 2), ((6, 33), 1)])
+def test_halving_sum_is_the_sum_over_the_axis(shape, axis):
+    x = np.random.default_rng(sum(shape)).standard_normal(shape)
+    np.testing.assert_allclose(np.asarray(halving_sum(jnp.asarray(x), axis)), x.sum(axis), rtol=1e-12, atol=1e-12)
