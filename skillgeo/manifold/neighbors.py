@@ -6,8 +6,9 @@ Two back ends return the same answer:
   with a large constant: 113 s for the 100,000-sample graph on the 2-core CPU).
 * ``"dense"``: squared distances ||a||^2 + ||b||^2 - 2 a.b of a block of rows against all points,
   in float64, one `lax.map` over row blocks inside one jitted program (matrix products: 3e11
-  multiply-adds for the n = 100,000, D = 30 graph, well under a second at a GPU's float64 peak;
-  not yet timed on one, see `benchmarks/bench_fit_gpu.py --graph-only`).  The block candidates (the k + 8 smallest, or every pair
+  multiply-adds for the n = 100,000, D = 30 graph; on an H200 the whole graph, host-side checks
+  included, takes 13.7-15.6 s against the k-d tree's 187 s, `benchmarks/results/fit_gpu_h200_100000.json`).
+  The block candidates (the k + 8 smallest, or every pair
   under the radius plus a margin) are then re-measured exactly on the host and filtered, so the
   result is the k-d tree's: distances are re-measured in cKDTree's own arithmetic (`pair_distances`),
   and a candidate set is used only when a rounding bound proves that no
