@@ -85,10 +85,15 @@ def row_for(sg, base_mod, cfg, baseline_max_s, predict, tangent_tol, max_iter=No
            "iterations": int(m.diagnostics.n_iter),
            "residual": float(m.diagnostics.residual), "peak_rss_bytes": mem.get("host_peak_rss_bytes"),
            "peak_rss_delta_bytes": mem.get("host_peak_rss_delta_bytes")}
-    if tangent_tol is not None:
-        mt, _, run_t, mem_t = timed_fit(sg.fit, X, E, cfg, options=sg.FitOptions(stop="tangent", tol_tangent=tangent_tol))
-        row.update(tangent_stop_run_s=run_t, tangent_stop_cpu_s=mem_t["cpu_s"], tangent_stop_iterations=int(mt.diagnostics.n_iter),
-                   tangent_stop_residual=float(mt.diagnostics.residual))
+    if tangent_tol is not None:  # the other stopping rules: "tangent", and "heldout" (early stopping)
+        for stop, opts in (("tangent", sg.FitOptions(stop="tangent", tol_tangent=tangent_tol)),
+                           ("heldout", sg.FitOptions(stop="heldout"))):
+            mt, _, run_t, mem_t = timed_fit(sg.fit, X, E, cfg, options=opts)
+            k = int(mt.diagnostics.n_iter)
+            row.update({f"{stop}_stop_run_s": run_t, f"{stop}_stop_cpu_s": mem_t["cpu_s"], f"{stop}_stop_iterations": k,
+                        f"{stop}_stop_residual": float(mt.diagnostics.residual)})
+            if stop == "heldout":
+                row["heldout_stop_heldout_residual"] = float(mt.diagnostics.heldout_history[k - 1])
     guess = predict(cfg, len(E)) * (1.0 if max_iter is None else max_iter / 100)
     row["baseline_predicted_s"] = guess
     if guess <= baseline_max_s:
@@ -225,7 +230,8 @@ def main(argv=None):
             row.update(name=tg["name"], limit_s=tg["limit_s"])
             if a.max_iter is None:
                 row.update(met_default=row["run_s"] <= tg["limit_s"],
-                           met_tangent_stop=row.get("tangent_stop_run_s", np.inf) <= tg["limit_s"])
+                           met_tangent_stop=row.get("tangent_stop_run_s", np.inf) <= tg["limit_s"],
+                           met_heldout_stop=row.get("heldout_stop_run_s", np.inf) <= tg["limit_s"])
             R["targets"].append(row)
             save()
     if "sweeps" in only:

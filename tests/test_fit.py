@@ -251,7 +251,7 @@ def test_save_load_roundtrip(tmp_path, cap_model):
                                   np.asarray(cap_model.diagnostics.centre_residuals))
     # a version-1 file written before objective_history / centre_residuals were recorded still loads (NaN)
     data = dict(np.load(p))
-    del data["diag_objective_history"], data["diag_centre_residuals"]
+    del data["diag_objective_history"], data["diag_centre_residuals"], data["diag_heldout_history"]
     older = tmp_path / "older.npz"
     np.savez(older, **data)
     m3 = sg.load(older)
@@ -259,6 +259,8 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     assert m3.diagnostics.objective_history.shape == cap_model.diagnostics.err_history.shape
     assert np.all(np.isnan(np.asarray(m3.diagnostics.centre_residuals)))
     assert m3.diagnostics.centre_residuals.shape == cap_model.theta.shape[:1]
+    assert np.all(np.isnan(np.asarray(m3.diagnostics.heldout_history)))
+    assert m3.diagnostics.heldout_history.shape == cap_model.diagnostics.err_history.shape
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

@@ -34,6 +34,7 @@ from skillgeo.manifold.model import orthonormal_basis
 
 __all__ = [
     "ALSState",
+    "HeldOut",
     "als_batched",
     "edge_gram",
     "centre_sums",
@@ -56,6 +57,11 @@ class ALSState(NamedTuple):
     objective: [R, max_iter] full objective L after each alternation (NaN after it stopped).
     tangent_change: [R] largest tangent-plane move at the centres in the last alternation
       (`tangent_change`; inf before the first).
+    heldout: [R] relative residual on the held-out edges after the last alternation (`HeldOut`;
+      inf without them).  best_heldout: [R] the last held-out residual that improved on the one
+      before it by more than the tolerance.  since_best: [R] alternations since then.
+    heldout_history: [R, max_iter] the held-out residual after each alternation (NaN after it
+      stopped, and throughout without held-out edges).
     """
 
     theta: jax.Array
@@ -66,6 +72,22 @@ class ALSState(NamedTuple):
     history: jax.Array
     objective: jax.Array
     tangent_change: jax.Array
+    heldout: jax.Array
+    best_heldout: jax.Array
+    since_best: jax.Array
+    heldout_history: jax.Array
+
+
+class HeldOut(NamedTuple):
+    """The held-out edges of the "heldout" stopping rule (`als_batched`): Phi [H, f] (in the
+    alternation's coordinates) and Delta [H, D] of edges the fit does not see (zero rows pad), the
+    number of alternations without improvement that stops a restart (patience), and the relative
+    improvement of the held-out residual that counts as one (tol)."""
+
+    Phi: jax.Array
+    Delta: jax.Array
+    patience: jax.Array
+    tol: jax.Array
 
 
 def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
@@ -236,7 +258,7 @@ def tangent_change(theta_new, theta_old, Phi_centres) -> jax.Array:
 
 
 def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
-                max_iter: int, stop: str, chunk: int) -> ALSState:
+                max_iter: int, stop: str, chunk: int, heldout: HeldOut | None = None) -> ALSState:
     """R restarts of alternating least squares from theta0 [R, f, D, d] (one lax.while_loop).
 
     Each alternation: theta_r = (Z^T Z + reg)^{-1} Z^T Delta (Cholesky), then the eps-step and L
@@ -244,7 +266,10 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
     (its state frozen, as under a vmapped while_loop) after max_iter (static) alternations or, after
     at least 2, when stop == "objective": the relative decrease of L is <= tol; stop == "tangent":
     the tangent planes at the centres moved by <= tol_tangent (`tangent_change`) in the last
-    alternation.  The loop ends when every restart stopped.
+    alternation; stop == "heldout": the relative residual on the held-out edges (`HeldOut`: the
+    eps-step's residual sum_h ||H_h eps_h - Delta_h||^2 / sum_h ||Delta_h||^2, one more eps pass
+    over those edges per alternation) has not fallen below (1 - heldout.tol) times its last
+    improvement for heldout.patience alternations.  The loop ends when every restart stopped.
     """
     R = theta0.shape[0]
     d = theta0.shape[3]
@@ -252,14 +277,23 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
     eps0, _, _ = eps_and_data(theta0, Phi, Delta, lam_eps, chunk)
     hist0 = jnp.full((R, max_iter), jnp.nan, dtype=Delta.dtype)
     inf = jnp.full((R,), jnp.inf, Delta.dtype)
-    s0 = ALSState(theta0, eps0, inf, inf, jnp.zeros((R,), jnp.int32), hist0, hist0, inf)
+    zero = jnp.zeros((R,), jnp.int32)
+    s0 = ALSState(theta0, eps0, inf, inf, zero, hist0, hist0, inf, inf, inf, zero, hist0)
+    if stop == "heldout" and heldout is None:
+        raise ValueError('stop: "heldout" needs the held-out edges (heldout=HeldOut(...))')
+
+    def heldout_residual(theta):
+        _, data, _ = eps_and_data(theta, heldout.Phi, heldout.Delta, lam_eps, min(chunk, heldout.Phi.shape[0]))
+        return data / jnp.maximum(jnp.sum(heldout.Delta**2), jnp.finfo(Delta.dtype).tiny)
 
     def active(s):
         if stop == "objective":
             rel = (s.prev_loss - s.loss) / jnp.maximum(jnp.abs(s.prev_loss), 1e-300)
             going = rel > tol
-        else:
+        elif stop == "tangent":
             going = s.tangent_change > tol_tangent
+        else:
+            going = (s.since_best < heldout.patience) & jnp.isfinite(s.heldout)
         return (s.it < max_iter) & ((s.it < 2) | going)
 
     def body(s):
@@ -277,13 +311,21 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
         rows = jnp.arange(R)
         hist = s.history.at[rows, s.it].set(jnp.where(on, data / total, s.history[rows, s.it]))
         obj = s.objective.at[rows, s.it].set(jnp.where(on, loss, s.objective[rows, s.it]))
-        new = ALSState(theta, eps, loss, s.loss, s.it + 1, hist, obj, moved)
+        if heldout is None:
+            ho, best, since, ho_hist = s.heldout, s.best_heldout, s.since_best, s.heldout_history
+        else:
+            ho = heldout_residual(theta)
+            better = ho < (1 - heldout.tol) * s.best_heldout
+            best = jnp.where(better, ho, s.best_heldout)
+            since = jnp.where(better, 0, s.since_best + 1)
+            ho_hist = s.heldout_history.at[rows, s.it].set(jnp.where(on, ho, s.heldout_history[rows, s.it]))
+        new = ALSState(theta, eps, loss, s.loss, s.it + 1, hist, obj, moved, ho, best, since, ho_hist)
 
         def keep(a, b):
             m = on.reshape((R,) + (1,) * (a.ndim - 1))
             return jnp.where(m, a, b)
 
-        return ALSState(*(keep(a, b) if k not in ("history", "objective") else a
+        return ALSState(*(keep(a, b) if k not in ("history", "objective", "heldout_history") else a
                           for k, a, b in zip(ALSState._fields, new, s)))
 
     return jax.lax.while_loop(lambda s: jnp.any(active(s)), body, s0)

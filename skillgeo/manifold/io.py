@@ -35,7 +35,7 @@ _FINITE = ("theta", "centres", "width", "samples", "support")  # parameters that
 _DIAG = ("err_history", "restart_errors", "n_iter", "residual")
 # diagnostics written since they were recorded; older version-1 files lack them: NaN, shaped like
 # err_history [max_iter] or like the features [f] (theta's first axis)
-OPTIONAL_DIAG = ("objective_history", "centre_residuals")
+OPTIONAL_DIAG = ("objective_history", "centre_residuals", "heldout_history")
 STALE_TMP_S = 3600.0  # a temporary file with no live owner we can identify is stale after this long
 _TMP = re.compile(r"^\.tmp-(?:(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-)?[A-Za-z0-9_]*\.npz$")
 

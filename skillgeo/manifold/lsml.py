@@ -30,7 +30,8 @@ frame is singular somewhere on any surface whose tangent planes turn by more tha
 and that defect survives the alternation.  Restarts run in parallel (`als_restarts`) and the one with the
 lowest final L is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
-planes stop moving).  All restarts run together with the edge sums streamed in
+planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
+edges of held-out samples, which the fit does not see, stops improving, `heldout_split`).  All restarts run together with the edge sums streamed in
 chunks (`skillgeo.manifold.alternation`, which also gives the cost of each step).
 
 Numerics.  The theta-step's normal matrix squares the condition number of the feature
@@ -52,7 +53,7 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.manifold.alternation import ALSState, als_batched, centre_sums
+from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums
 from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.problem import alternation_problem_jit, edge_terms_jit, initial_theta_jit, pad_rows_jit
@@ -61,6 +62,7 @@ from skillgeo.manifold.model import FitDiagnostics, TangentModel
 __all__ = [
     "fit",
     "FitOptions",
+    "heldout_split",
     "ALSState",
     "als_restarts",
     "centre_residuals",
@@ -76,8 +78,14 @@ class FitOptions:
 
     stop: "objective" (default) stops a restart when the relative decrease of L per alternation
       is <= tol; "tangent" when the tangent planes at the centres moved by <= tol_tangent (root
-      sum of squared sines of the principal angles, largest over the centres) in one alternation.
-      Either way at most max_iter alternations; `FitDiagnostics.n_iter` says how many ran.
+      sum of squared sines of the principal angles, largest over the centres) in one alternation;
+      "heldout" when the relative residual on held-out edges has not improved by a factor
+      (1 - tol_heldout) for `patience` alternations (early stopping: a fraction `holdout` of the
+      samples, drawn from the key, is held out, and the fit learns from the edges between the
+      others; `FitDiagnostics.heldout_history` records that residual, and the restart with the
+      lowest final held-out residual is kept).  Every rule stops at max_iter alternations at the
+      latest; `FitDiagnostics.n_iter` says how many ran.
+    holdout, patience, tol_heldout: the "heldout" rule's settings (ignored by the other rules).
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
@@ -101,6 +109,9 @@ class FitOptions:
     tol_tangent: float = 1e-4
     chunk: int = 8192
     init: str = "projected"
+    holdout: float = 0.1
+    patience: int = 5
+    tol_heldout: float = 1e-3
 
 
 def eps_step(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps) -> jax.Array:
@@ -177,22 +188,31 @@ centre_residuals_jit = jit(centre_residuals, static_argnums=(4,))
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
 als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
 
+# the largest held-out share of the samples (`FitOptions.holdout`)
+MAX_HOLDOUT = 0.5
+
 
 def _restart(st: ALSState, best, T):
-    """(theta [f, D, d] back in the original coordinates, eps, err history, objective history, n_iter) of
-    restart best of st."""
+    """(theta [f, D, d] back in the original coordinates, eps, err history, objective history,
+    held-out history, n_iter) of restart best of st."""
     theta = st.theta[best] if T is None else jnp.einsum("kj,jDd->kDd", T, st.theta[best])
-    return theta, st.eps[best], st.history[best], st.objective[best], st.it[best]
+    return theta, st.eps[best], st.history[best], st.objective[best], st.heldout_history[best], st.it[best]
 
 
 _restart_jit = jit(_restart)
 
 
+def _key_seed(key) -> int:
+    """The numpy seed that `fit` derives from its key (centres, held-out samples)."""
+    with jax.enable_x64(True):
+        return int(jax.random.randint(key, (), 0, 2**31 - 1))
+
+
 def _random_frames(key, restarts, D, dim):
     """(numpy seed, [restarts, D, d] unit random frames) drawn from key in float64 whatever
     jax_enable_x64 says, so that float32 and float64 fits share centres and initialisations."""
+    seed = _key_seed(key)
     with jax.enable_x64(True):
-        seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
         B = jax.random.normal(jax.random.fold_in(key, 1), (restarts, D, dim), jnp.float64)
         B = B / jnp.linalg.norm(B, axis=1, keepdims=True)
     return seed, np.asarray(B)
@@ -230,6 +250,34 @@ def _whitening(Phi: jax.Array) -> tuple[jax.Array, jax.Array] | None:
         return None
     St = jnp.maximum(S, smax * eps)
     return Vt.T / St[None, :], St[:, None] * Vt
+
+
+def _padding(E: int, chunk: int) -> int:
+    """Zero rows that pad E edges to a multiple of 512 (so that graphs of similar size share one
+    compiled solver) and, beyond one chunk, to a multiple of the chunk (`FitOptions.chunk`)."""
+    return (-E) % 512 if E <= chunk else (-E) % chunk
+
+
+def heldout_split(edges, n: int, options: FitOptions, key):
+    """(training edges [E_t, 2], held-out edges [E_h, 2], held-out samples [k]) of `fit` with this key: with
+    ``options.stop == "heldout"`` round(holdout n) of the n samples (at least 1, drawn from the
+    key's numpy seed by a generator of its own, so the centres' draw is untouched) are held out, and
+    every edge touching one of them is a held-out edge; otherwise (edges, None, None): all train.
+    A split that leaves no training or no held-out edge is a ValueError."""
+    edges = np.asarray(edges)
+    seed = _key_seed(key)
+    if options.stop != "heldout":
+        return edges, None, None
+    k = max(1, int(round(options.holdout * n)))
+    samples = np.sort(np.random.default_rng([seed, 1]).choice(n, size=k, replace=False))
+    out = np.zeros(n, bool)
+    out[samples] = True
+    held = out[edges[:, 0]] | out[edges[:, 1]]
+    if held.all() or not held.any():
+        raise ValueError(f"options.holdout: holding out {k} of {n} samples leaves "
+                         f"{'no training' if held.all() else 'no held-out'} edge of {len(edges)}; "
+                         f"use more samples, a denser graph or another holdout, or stop='objective'")
+    return edges[~held], edges[held], samples
 
 
 def _is_int(v) -> bool:
@@ -302,8 +350,14 @@ def _validate_options(options, width, width_scale, normalized, store_paths):
         raise ValueError(f"options.max_iter: must be a positive integer, got {options.max_iter!r}")
     if options.init not in ("projected", "synchronized"):
         raise ValueError(f"options.init: expected 'projected' or 'synchronized', got {options.init!r}")
-    if options.stop not in ("objective", "tangent"):
-        raise ValueError(f"options.stop: expected 'objective' or 'tangent', got {options.stop!r}")
+    if options.stop not in ("objective", "tangent", "heldout"):
+        raise ValueError(f"options.stop: expected 'objective', 'tangent' or 'heldout', got {options.stop!r}")
+    h = _positive_float(options.holdout, "options.holdout")
+    if h > MAX_HOLDOUT:
+        raise ValueError(f"options.holdout: the held-out share of the samples must be in (0, {MAX_HOLDOUT}], got {h!r}")
+    if not _is_int(options.patience) or options.patience < 1:
+        raise ValueError(f"options.patience: must be a positive integer, got {options.patience!r}")
+    _positive_float(options.tol_heldout, "options.tol_heldout", allow_zero=True)
     if not _is_int(options.chunk) or options.chunk < 512 or options.chunk % 512:
         raise ValueError(f"options.chunk: must be a positive multiple of 512, got {options.chunk!r}")
     if width is None:
@@ -361,6 +415,7 @@ def fit(
     n, D = X.shape
     seed, B = _random_frames(key, restarts, D, dim)
     rng = np.random.default_rng(seed)
+    train, held, _ = heldout_split(edges, n, options, key)
     if centres is None:
         c, w = choose_centres(X, n_rbf, rng, width_scale)
     else:
@@ -374,25 +429,28 @@ def fit(
         Xj = jnp.asarray(X, dtype)
         cj = jnp.asarray(c, dtype)
         wj = jnp.asarray(w, dtype)
-        Delta, Phi, dPhi, s2, Phi_centres = edge_terms_jit(Xj, cj, wj, jnp.asarray(edges), normalized, options.chunk)
+        Delta, Phi, dPhi, s2, Phi_centres = edge_terms_jit(Xj, cj, wj, jnp.asarray(train), normalized, options.chunk)
         if not bool(jnp.all(jnp.isfinite(Phi)) & jnp.all(jnp.isfinite(dPhi))):
             raise ValueError(f"width: the RBF features are not finite at width {w:.3g} in "
                              f"{jnp.dtype(dtype).name}; use a larger width or width_scale")
-        # Pad the edge arrays with zero rows (they add nothing to either subproblem) to a
-        # multiple of 512, so that graphs of similar size share one compiled solver, and beyond
-        # one chunk to a multiple of the chunk (`FitOptions.chunk`).
+        # zero rows pad the edge arrays (`_padding`): they add nothing to either subproblem
         chunk = options.chunk
-        pad = (-len(edges)) % 512 if len(edges) <= chunk else (-len(edges)) % chunk
-        Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), pad)
+        Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), _padding(len(train), chunk))
         Phi_features = Phi  # the padded features themselves (the whitened coordinates replace Phi below)
         theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
         W = _whitening(Phi)
         T = None if W is None else W[0]
         Phi, dPhi, Phi_centres, theta0, reg = alternation_problem_jit(Phi, dPhi, Phi_centres, theta0, s2, options.lam_align,
                                                            options.lam_theta, dim, W)
+        heldout = None
+        if held is not None:
+            Delta_h, Phi_h, _, _, _ = edge_terms_jit(Xj, cj, wj, jnp.asarray(held), normalized, options.chunk)
+            Phi_h, Delta_h = pad_rows_jit((Phi_h if T is None else Phi_h @ T, Delta_h), _padding(len(held), chunk))
+            heldout = HeldOut(Phi_h, Delta_h, jnp.asarray(options.patience, jnp.int32),
+                              jnp.asarray(options.tol_heldout, dtype))
 
     st = als_restarts(theta0, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol, options.tol_tangent,
-                      options.max_iter, options.stop, chunk)
+                      options.max_iter, options.stop, chunk, heldout)
     finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
     if not bool(jnp.any(finite)):
         raise ValueError(
@@ -400,8 +458,11 @@ def fit(
             f"{jnp.dtype(dtype).name}); use fewer RBFs (n_rbf), a larger width_scale or width, larger "
             f"regularisers (options.lam_theta, options.lam_eps), or float64 "
             f"(jax.config.update('jax_enable_x64', True))")
-    best = int(jnp.nanargmin(jnp.where(finite, st.loss, jnp.nan)))
-    theta, eps, history, objective_history, n_iter = _restart_jit(st, best, T)
+    rank = st.heldout if held is not None else st.loss  # the held-out rule keeps the best held-out restart
+    if not bool(jnp.any(finite & jnp.isfinite(rank))):
+        rank = st.loss
+    best = int(jnp.nanargmin(jnp.where(finite & jnp.isfinite(rank), rank, jnp.nan)))
+    theta, eps, history, objective_history, heldout_history, n_iter = _restart_jit(st, best, T)
     if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
         raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
     per_centre = centre_residuals_jit(theta, eps, Phi_features, Delta,
@@ -425,6 +486,7 @@ def fit(
         n_iter=n_iter,
         residual=history[n_iter - 1],
         centre_residuals=per_centre,
+        heldout_history=heldout_history,
     )
     return TangentModel(
         theta=theta,

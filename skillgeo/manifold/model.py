@@ -35,7 +35,8 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history", "centre_residuals"],
+    data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history", "centre_residuals",
+                 "heldout_history"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +57,8 @@ class FitDiagnostics:
       |phi_k(xbar_e)| (`skillgeo.manifold.lsml.centre_residuals`); a centre far above `residual` has
       tangents that fit its data poorly.  NaN in a model loaded from a file written before it was
       recorded.
+    heldout_history: [max_iter] relative residual of the kept restart on the held-out edges after each
+      alternation (`FitOptions(stop="heldout")`); NaN throughout under the other stopping rules.
     """
 
     err_history: jax.Array
@@ -64,6 +67,7 @@ class FitDiagnostics:
     residual: jax.Array
     objective_history: jax.Array
     centre_residuals: jax.Array
+    heldout_history: jax.Array
 
 
 @partial(
