@@ -86,6 +86,13 @@ class FitOptions:
       lowest final held-out residual is kept).  Every rule stops at max_iter alternations at the
       latest; `FitDiagnostics.n_iter` says how many ran.
     holdout, patience, tol_heldout: the "heldout" rule's settings (ignored by the other rules).
+      Measured (float64, tangent errors at held-out points against the analytic planes): the rule
+      trades the worst tangent for time.  On the tests' swiss roll (1000 samples, 40 RBFs) it stops
+      at 19 alternations with the largest error 64.6 deg (median 0.41) against 5.5 deg (0.32) after
+      the default's 100; the full-data fit cut at 19 alternations has 21.3 deg: the worst tangent
+      keeps improving long after the held-out residual levels off (the gauge between centres is a
+      slow mode, see "projected frames" above).  On the sines manifolds of bench_fit_scaling's
+      targets the residual still falls by > 0.1% per alternation at 100, so it runs to max_iter.
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
