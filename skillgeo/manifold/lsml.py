@@ -86,7 +86,8 @@ class FitOptions:
       lowest final held-out residual is kept).  Every rule stops at max_iter alternations at the
       latest; `FitDiagnostics.n_iter` says how many ran.
     holdout, patience, tol_heldout: the "heldout" rule's settings (ignored by the other rules).
-      Measured (float64, tangent errors at held-out points against the analytic planes): the rule
+      Measured (float64, largest principal angle to the analytic tangent plane at 1000 held-out points,
+      t in [1.7 pi, 4.3 pi]): the rule
       trades the worst tangent for time.  On the tests' swiss roll (1000 samples, 40 RBFs) it stops
       at 19 alternations with the largest error 64.6 deg (median 0.41) against 5.5 deg (0.32) after
       the default's 100; the full-data fit cut at 19 alternations has 21.3 deg: the worst tangent
