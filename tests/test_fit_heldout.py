@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import skillgeo as sg
-from skillgeo.manifold import lsml
+from skillgeo.manifold.heldout import heldout_split
 from skillgeo.manifold.lsml import FitOptions
 
 HELDOUT = FitOptions(stop="heldout")
@@ -34,7 +34,7 @@ def test_heldout_residual_matches_ridge_least_squares(roll, roll_heldout):
     on the returned model's tangents (float64)."""
     X, E = roll
     m = roll_heldout
-    _, held, _ = lsml.heldout_split(E, len(X), HELDOUT, jax.random.key(0))
+    _, held, _ = heldout_split(E, len(X), HELDOUT, jax.random.key(0))
     mid = 0.5 * (X[held[:, 0]] + X[held[:, 1]])
     delta = X[held[:, 1]] - X[held[:, 0]]
     H = np.asarray(jax.vmap(sg.tangent, in_axes=(None, 0))(m, jnp.asarray(mid)))
@@ -81,7 +81,7 @@ def test_heldout_fit_learns_from_the_training_edges_only(roll, roll_heldout):
     X, E = roll
     one = dataclasses.replace(HELDOUT, patience=3)
     m = sg.fit(X, E, 2, 40, key=jax.random.key(0), restarts=1, options=one)
-    train, held, _ = lsml.heldout_split(E, len(X), one, jax.random.key(0))
+    train, held, _ = heldout_split(E, len(X), one, jax.random.key(0))
     assert len(train) + len(held) == len(E) and len(held) > 0
     k = int(m.diagnostics.n_iter)
     ref = sg.fit(X, train, 2, 40, key=jax.random.key(0), restarts=1,
@@ -94,12 +94,12 @@ def test_heldout_fit_learns_from_the_training_edges_only(roll, roll_heldout):
 
 def test_held_out_edges_are_those_touching_the_held_out_samples(roll):
     X, E = roll
-    train, held, out = lsml.heldout_split(E, len(X), HELDOUT, jax.random.key(0))
+    train, held, out = heldout_split(E, len(X), HELDOUT, jax.random.key(0))
     assert len(out) == round(HELDOUT.holdout * len(X)) == len(np.unique(out))
     touches = np.isin(E, out).any(1)
     np.testing.assert_array_equal(held, E[touches])
     np.testing.assert_array_equal(train, E[~touches])
-    assert lsml.heldout_split(E, len(X), FitOptions(), jax.random.key(0))[1:] == (None, None)
+    assert heldout_split(E, len(X), FitOptions(), jax.random.key(0))[1:] == (None, None)
 
 
 def test_default_rule_has_no_heldout_history(cap_model):
@@ -124,7 +124,7 @@ def test_holdout_that_leaves_no_training_edge_is_refused():
     opts = dataclasses.replace(HELDOUT, holdout=0.25)
     for key in range(8):  # some key holds out sample 0
         try:
-            lsml.heldout_split(E, 4, opts, jax.random.key(key))
+            heldout_split(E, 4, opts, jax.random.key(key))
         except ValueError:
             break
     else:  # pragma: no cover - 8 keys, each holds out 1 of 4 samples

@@ -31,8 +31,8 @@ and that defect survives the alternation.  Restarts run in parallel (`als_restar
 lowest final L is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
-edges of held-out samples, which the fit does not see, stops improving, `heldout_split`).  All restarts run together with the edge sums streamed in
-chunks (`skillgeo.manifold.alternation`, which also gives the cost of each step).
+edges of held-out samples, which the fit does not see, stops improving,
+`skillgeo.manifold.heldout`).  All restarts run together with the edge sums streamed in chunks (`skillgeo.manifold.alternation`, which also gives the cost of each step).
 
 Numerics.  The theta-step's normal matrix squares the condition number of the feature
 design Phi, which overlapping normalised RBFs make large (cond(Phi) ~ 1e4); float32 cannot
@@ -55,6 +55,7 @@ from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums
 from skillgeo.manifold.features import choose_centres
+from skillgeo.manifold.heldout import heldout_split, key_seed
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.problem import alternation_problem_jit, edge_terms_jit, initial_theta_jit, pad_rows_jit
 from skillgeo.manifold.model import FitDiagnostics, TangentModel
@@ -62,7 +63,6 @@ from skillgeo.manifold.model import FitDiagnostics, TangentModel
 __all__ = [
     "fit",
     "FitOptions",
-    "heldout_split",
     "ALSState",
     "als_restarts",
     "centre_residuals",
@@ -86,9 +86,9 @@ class FitOptions:
       lowest final held-out residual is kept).  Every rule stops at max_iter alternations at the
       latest; `FitDiagnostics.n_iter` says how many ran.
     holdout, patience, tol_heldout: the "heldout" rule's settings (ignored by the other rules).
-      Measured (float64, largest principal angle to the analytic tangent plane at 1000 held-out points,
-      t in [1.7 pi, 4.3 pi]): the rule
-      trades the worst tangent for time.  On the tests' swiss roll (1000 samples, 40 RBFs) it stops
+      Measured (float64, largest principal angle to the analytic tangent plane at 1000 held-out
+      points, t in [1.7 pi, 4.3 pi]): the rule trades the worst tangent for time.  On the tests'
+      swiss roll (1000 samples, 40 RBFs) it stops
       at 19 alternations with the largest error 64.6 deg (median 0.41) against 5.5 deg (0.32) after
       the default's 100; the full-data fit cut at 19 alternations has 21.3 deg: the worst tangent
       keeps improving long after the held-out residual levels off (the gauge between centres is a
@@ -210,16 +210,10 @@ def _restart(st: ALSState, best, T):
 _restart_jit = jit(_restart)
 
 
-def _key_seed(key) -> int:
-    """The numpy seed that `fit` derives from its key (centres, held-out samples)."""
-    with jax.enable_x64(True):
-        return int(jax.random.randint(key, (), 0, 2**31 - 1))
-
-
 def _random_frames(key, restarts, D, dim):
     """(numpy seed, [restarts, D, d] unit random frames) drawn from key in float64 whatever
     jax_enable_x64 says, so that float32 and float64 fits share centres and initialisations."""
-    seed = _key_seed(key)
+    seed = key_seed(key)
     with jax.enable_x64(True):
         B = jax.random.normal(jax.random.fold_in(key, 1), (restarts, D, dim), jnp.float64)
         B = B / jnp.linalg.norm(B, axis=1, keepdims=True)
@@ -264,28 +258,6 @@ def _padding(E: int, chunk: int) -> int:
     """Zero rows that pad E edges to a multiple of 512 (so that graphs of similar size share one
     compiled solver) and, beyond one chunk, to a multiple of the chunk (`FitOptions.chunk`)."""
     return (-E) % 512 if E <= chunk else (-E) % chunk
-
-
-def heldout_split(edges, n: int, options: FitOptions, key):
-    """(training edges [E_t, 2], held-out edges [E_h, 2], held-out samples [k]) of `fit` with this key: with
-    ``options.stop == "heldout"`` round(holdout n) of the n samples (at least 1, drawn from the
-    key's numpy seed by a generator of its own, so the centres' draw is untouched) are held out, and
-    every edge touching one of them is a held-out edge; otherwise (edges, None, None): all train.
-    A split that leaves no training or no held-out edge is a ValueError."""
-    edges = np.asarray(edges)
-    seed = _key_seed(key)
-    if options.stop != "heldout":
-        return edges, None, None
-    k = max(1, int(round(options.holdout * n)))
-    samples = np.sort(np.random.default_rng([seed, 1]).choice(n, size=k, replace=False))
-    out = np.zeros(n, bool)
-    out[samples] = True
-    held = out[edges[:, 0]] | out[edges[:, 1]]
-    if held.all() or not held.any():
-        raise ValueError(f"options.holdout: holding out {k} of {n} samples leaves "
-                         f"{'no training' if held.all() else 'no held-out'} edge of {len(edges)}; "
-                         f"use more samples, a denser graph or another holdout, or stop='objective'")
-    return edges[~held], edges[held], samples
 
 
 def _is_int(v) -> bool:
