@@ -58,8 +58,8 @@ class ALSState(NamedTuple):
     tangent_change: [R] largest tangent-plane move at the centres in the last alternation
       (`tangent_change`; inf before the first).
     heldout: [R] relative residual on the held-out edges after the last alternation (`HeldOut`;
-      inf without them).  best_heldout: [R] the last held-out residual that improved on the one
-      before it by more than the tolerance.  since_best: [R] alternations since then.
+      inf without them).  best_heldout: [R] the held-out residual of the last alternation that
+      improved on the best before it by a factor (1 - tol).  since_best: [R] alternations since then.
     heldout_history: [R, max_iter] the held-out residual after each alternation (NaN after it
       stopped, and throughout without held-out edges).
     """

@@ -32,7 +32,8 @@ lowest final L is kept; each stops when the relative improvement of L falls unde
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
 edges of held-out samples, which the fit does not see, stops improving,
-`skillgeo.manifold.heldout`).  All restarts run together with the edge sums streamed in chunks (`skillgeo.manifold.alternation`, which also gives the cost of each step).
+`skillgeo.manifold.heldout`).  All restarts run together with the edge sums streamed in chunks
+(`skillgeo.manifold.alternation`, which also gives the cost of each step).
 
 Numerics.  The theta-step's normal matrix squares the condition number of the feature
 design Phi, which overlapping normalised RBFs make large (cond(Phi) ~ 1e4); float32 cannot
@@ -88,9 +89,9 @@ class FitOptions:
     holdout, patience, tol_heldout: the "heldout" rule's settings (ignored by the other rules).
       Measured (float64, largest principal angle to the analytic tangent plane at 1000 held-out
       points, t in [1.7 pi, 4.3 pi]): the rule trades the worst tangent for time.  On the tests'
-      swiss roll (1000 samples, 40 RBFs) it stops
-      at 19 alternations with the largest error 64.6 deg (median 0.41) against 5.5 deg (0.32) after
-      the default's 100; the full-data fit cut at 19 alternations has 21.3 deg: the worst tangent
+      swiss roll (1000 samples, 40 RBFs) it stops at 19 alternations with the largest error 64.6 deg
+      (median 0.41) against 5.5 deg (0.32) after the default's 100; the full-data fit cut at 19
+      alternations has 21.3 deg: the worst tangent
       keeps improving long after the held-out residual levels off (the gauge between centres is a
       slow mode, see "projected frames" above).  On the sines manifolds of bench_fit_scaling's
       targets the residual still falls by > 0.1% per alternation at 100, so it runs to max_iter.
