@@ -252,6 +252,7 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     # a version-1 file written before objective_history / centre_residuals were recorded still loads (NaN)
     data = dict(np.load(p))
     del data["diag_objective_history"], data["diag_centre_residuals"], data["diag_heldout_history"]
+    del data["diag_frame_condition"]
     older = tmp_path / "older.npz"
     np.savez(older, **data)
     m3 = sg.load(older)
@@ -261,6 +262,8 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     assert m3.diagnostics.centre_residuals.shape == cap_model.theta.shape[:1]
     assert np.all(np.isnan(np.asarray(m3.diagnostics.heldout_history)))
     assert m3.diagnostics.heldout_history.shape == cap_model.diagnostics.err_history.shape
+    assert np.all(np.isnan(np.asarray(m3.diagnostics.frame_condition)))
+    assert m3.diagnostics.frame_condition.shape == cap_model.theta.shape[:1]
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

@@ -48,6 +48,7 @@ def test_learn_plan_check_small(skill, capsys):
     rep = json.loads((d / "model.report.json").read_text())
     assert rep["dim"] == 3 and rep["heldout_residual"] < 1e-3
     assert 0 <= rep["centre_residual_median"] <= rep["centre_residual_max"] and rep["weakest_centre"] >= 0
+    assert 0 < rep["frame_condition_min"] <= rep["frame_condition_median"] <= 1 and rep["weakest_frame_centre"] >= 0
     rc, _, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
                      ",".join(map(str, VIA)), "--n-points", 20, "-o", d / "free.csv")
     assert rc == 0, err

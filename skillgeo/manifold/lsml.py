@@ -59,7 +59,7 @@ from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.heldout import heldout_split, key_seed
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.problem import alternation_problem_jit, edge_terms_jit, initial_theta_jit, pad_rows_jit
-from skillgeo.manifold.model import FitDiagnostics, TangentModel
+from skillgeo.manifold.model import FitDiagnostics, TangentModel, centre_frame_conditions
 
 __all__ = [
     "fit",
@@ -192,6 +192,7 @@ def centre_residuals(theta, eps, Phi, Delta, chunk: int | None = None) -> jax.Ar
 
 
 centre_residuals_jit = jit(centre_residuals, static_argnums=(4,))
+centre_frame_conditions_jit = jit(centre_frame_conditions)
 
 
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
@@ -468,8 +469,9 @@ def fit(
         residual=history[n_iter - 1],
         centre_residuals=per_centre,
         heldout_history=heldout_history,
+        frame_condition=jnp.full(per_centre.shape, jnp.nan, per_centre.dtype),  # from the model, below
     )
-    return TangentModel(
+    model = TangentModel(
         theta=theta,
         centres=cj,
         width=wj,
@@ -481,3 +483,6 @@ def fit(
         normalized=normalized,
         max_hops=max_hops,
     )
+    Xp = jnp.pad(Xj, ((0, _padding(n, 4096)), (0, 0)))  # one compile for similar sample counts
+    frames = centre_frame_conditions_jit(model, Xp, jnp.arange(Xp.shape[0]) < n)
+    return dataclasses.replace(model, diagnostics=dataclasses.replace(diag, frame_condition=frames))

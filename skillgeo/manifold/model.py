@@ -26,6 +26,8 @@ __all__ = [
     "orthonormal_basis",
     "projector",
     "features",
+    "frame_condition",
+    "centre_frame_conditions",
 ]
 
 # the kernels run inside skillgeo's programs (traced at full precision, `skillgeo._jit`) and inside a
@@ -36,7 +38,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history", "centre_residuals",
-                 "heldout_history"],
+                 "heldout_history", "frame_condition"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +61,14 @@ class FitDiagnostics:
       recorded.
     heldout_history: [max_iter] relative residual of the kept restart on the held-out edges after each
       alternation (`FitOptions(stop="heldout")`); NaN throughout under the other stopping rules.
+    frame_condition: [f] where the learnt frame degenerates: per centre, the smallest
+      `frame_condition` (sigma_min / sigma_max of H) over the samples nearest to it
+      (`centre_frame_conditions`).  Residuals can miss such a spot: on a torus patch (800 samples,
+      40 RBFs, float64) an 81.6 deg tangent error six sample spacings inside the patch sits by a
+      centre whose residual is 1.8x the median (6th highest of 40) but whose frame condition is
+      0.055 (3rd lowest; median 0.27), and every held-out point with an error above 10 deg has a
+      frame condition <= 0.11 (median 0.34; `tests/test_frame_condition.py`).  NaN in a model
+      loaded from a file written before it was recorded.
     """
 
     err_history: jax.Array
@@ -68,6 +78,7 @@ class FitDiagnostics:
     objective_history: jax.Array
     centre_residuals: jax.Array
     heldout_history: jax.Array
+    frame_condition: jax.Array
 
 
 @partial(
@@ -189,3 +200,28 @@ def projector(model: TangentModel, x: jax.Array) -> jax.Array:
     Q = tangent_basis(model, x)
     return jnp.matmul(Q, Q.T, precision=_HIGHEST)
 
+
+def frame_condition(model: TangentModel, x: jax.Array) -> jax.Array:
+    """[] sigma_min / sigma_max of H_theta(x) [D, d] at one point x [D], from the eigenvalues of the
+    d x d Gram matrix H^T H: 1 for orthogonal columns of equal length, -> 0 where the learnt frame
+    degenerates (its columns turn parallel, or one vanishes) and the tangent plane there is
+    ill-determined whatever the fit residual says.  A kernel (jit/vmap-able)."""
+    H = tangent(model, x)
+    ev = jnp.linalg.eigvalsh(jnp.matmul(H.T, H, precision=_HIGHEST))
+    return jnp.sqrt(jnp.maximum(ev[0], 0.0) / jnp.maximum(ev[-1], jnp.finfo(ev.dtype).tiny))
+
+
+def centre_frame_conditions(model: TangentModel, X: jax.Array | None = None,
+                            valid: jax.Array | None = None) -> jax.Array:
+    """[f] per RBF centre, the smallest `frame_condition` over the points X [m, D] (default the
+    model's samples; valid [m] bool: the rows that count) whose nearest centre it is, and at the
+    centre itself where no point is: `FitDiagnostics.frame_condition`."""
+    X = model.samples if X is None else X
+    c = model.centres
+    fc = jax.vmap(frame_condition, in_axes=(None, 0))(model, X)
+    if valid is not None:
+        fc = jnp.where(valid, fc, jnp.inf)
+    d2 = jnp.sum(X**2, 1)[:, None] - 2 * jnp.matmul(X, c.T, precision=_HIGHEST) + jnp.sum(c**2, 1)[None]
+    cell = jax.ops.segment_min(fc, jnp.argmin(d2, axis=1), num_segments=c.shape[0])
+    at_centres = jax.vmap(frame_condition, in_axes=(None, 0))(model, c)
+    return jnp.where(jnp.isfinite(cell), cell, at_centres)

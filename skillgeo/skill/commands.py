@@ -104,6 +104,9 @@ def learn_main(args: argparse.Namespace) -> int:
           f"{rep['heldout_off_manifold_max']:.3g} (tolerance {rep['manifold_tol']:.3g})")
     print(f"  per-centre residual: median {rep['centre_residual_median']:.3g}, weakest centre "
           f"#{rep['weakest_centre']} {rep['centre_residual_max']:.3g}")
+    print(f"  per-centre frame condition (sigma_min/sigma_max of H; near 0: a degenerate frame): median "
+          f"{rep['frame_condition_median']:.3g}, weakest centre #{rep['weakest_frame_centre']} "
+          f"{rep['frame_condition_min']:.3g}")
     if rep.get("dim_cv"):
         print(f"  dimension: {rep['dim_cv']['rule']} over {rep['dim_cv']['dims']}: "
               + ", ".join(f"{e:.2g}" for e in rep["dim_cv"]["heldout_error"]))

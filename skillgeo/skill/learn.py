@@ -68,7 +68,9 @@ class LearnReport:
     train_residual, heldout_off_manifold (max and median |r| of held-out demonstration samples, in
     joint units), manifold_tol (the default certificate threshold), n_samples, n_trajectories,
     graph_edges, centre_residual_max / centre_residual_median (`FitDiagnostics.centre_residuals` of the
-    final fit: where the model is weak) and weakest_centre (that centre's index)."""
+    final fit: where the model is weak) and weakest_centre (that centre's index), frame_condition_min /
+    frame_condition_median (`FitDiagnostics.frame_condition`: where the learnt frame degenerates, which
+    residuals can miss) and weakest_frame_centre."""
 
     dim: int
     n_rbf: int
@@ -85,6 +87,9 @@ class LearnReport:
     centre_residual_max: float = float("nan")
     centre_residual_median: float = float("nan")
     weakest_centre: int = -1
+    frame_condition_min: float = float("nan")
+    frame_condition_median: float = float("nan")
+    weakest_frame_centre: int = -1
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -174,7 +179,8 @@ def learn(qpos, traj, task_fn: Callable, options: LearnOptions = LearnOptions(),
     graph = neighborhood_graph(X, task=task, traj=traj)
     model = fit(X, graph, dim, n_rbf, key=jax.random.key(options.seed), restarts=options.restarts)
     tol = float(default_manifold_tol(anchor_field(model)))
-    cr = np.asarray(model.diagnostics.centre_residuals)
+    cr, fc = np.asarray(model.diagnostics.centre_residuals), np.asarray(model.diagnostics.frame_condition)
     report = LearnReport(dim, n_rbf, dim_cv, n_rbf_cv, held, train, off_max, off_med, tol, N, n_traj, int(len(graph)),
-                         float(cr.max()), float(np.median(cr)), int(np.argmax(cr)))
+                         float(cr.max()), float(np.median(cr)), int(np.argmax(cr)),
+                         float(fc.min()), float(np.median(fc)), int(np.argmin(fc)))
     return model, report
