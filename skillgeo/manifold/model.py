@@ -218,10 +218,12 @@ def centre_frame_conditions(model: TangentModel, X: jax.Array | None = None,
     centre itself where no point is: `FitDiagnostics.frame_condition`."""
     X = model.samples if X is None else X
     c = model.centres
-    fc = jax.vmap(frame_condition, in_axes=(None, 0))(model, X)
+    # the points and the centres in one batched eigenvalue call: two batched LAPACK calls that XLA:CPU
+    # runs concurrently can deadlock jaxlib's thread pool (`skillgeo.manifold.alternation`)
+    both = jax.vmap(frame_condition, in_axes=(None, 0))(model, jnp.concatenate([X, c]))
+    fc, at_centres = both[:X.shape[0]], both[X.shape[0]:]
     if valid is not None:
         fc = jnp.where(valid, fc, jnp.inf)
     d2 = jnp.sum(X**2, 1)[:, None] - 2 * jnp.matmul(X, c.T, precision=_HIGHEST) + jnp.sum(c**2, 1)[None]
     cell = jax.ops.segment_min(fc, jnp.argmin(d2, axis=1), num_segments=c.shape[0])
-    at_centres = jax.vmap(frame_condition, in_axes=(None, 0))(model, c)
     return jnp.where(jnp.isfinite(cell), cell, at_centres)
