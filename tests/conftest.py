@@ -6,6 +6,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+try:  # before jax: scikit-learn's compiled modules (and their OpenMP runtime) load before XLA starts its
+    # threads.  Imported late, inside a test of a worker that had run XLA programs, it crashed that worker
+    # once (a segfault in sklearn/__check_build's extension import, test_cap_great_circle_and_isomap).
+    import sklearn.manifold  # noqa: F401
+except ImportError:  # pragma: no cover - a test dependency
+    pass
+
 import jax
 import numpy as np
 import pytest
