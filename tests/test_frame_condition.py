@@ -38,7 +38,9 @@ def test_fit_records_the_per_centre_minimum(cap_model):
 def torus():
     M = TorusPatch()
     X, _ = M.sample(np.random.default_rng(0), 800)
-    m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=40, key=jax.random.key(0))
+    # the projected start: the default chart start has no defect here (tests/test_fit_chart.py)
+    m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=40, key=jax.random.key(0),
+               options=sg.FitOptions(init="projected"))
     Xh, Uh = M.sample(np.random.default_rng(5), 3000)
     Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh)))
     err = np.array([np.degrees(subspace_angles(q, t).max()) for q, t in zip(Q, M.tangent(Uh))])
@@ -46,7 +48,7 @@ def torus():
 
 
 def test_frame_condition_flags_the_torus_defect_the_residuals_miss(torus):
-    """The default fit of this torus patch has a tangent defect inside the patch (tens of degrees);
+    """The projected-start fit of this torus patch has a tangent defect inside the patch (tens of degrees);
     the frame condition is low wherever the error is large, and the centre next to the worst point
     is among the weakest by frame condition, not by residual."""
     m, Xh, err = torus

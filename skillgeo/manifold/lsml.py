@@ -19,15 +19,17 @@ subproblem is a linear least-squares problem (`eps_step`, `theta_step`):
       one (f d) x (f d) system shared by all D rows.
 
 Every alternation lowers L (`FitDiagnostics.objective_history` records it).
-Initialisation ("projected frames"): local PCA of the edge differences, weighted
-by each feature, gives the tangent space T_k at every centre; restart r starts
-from Theta_k = P_{T_k} B_r, a random global frame B_r [D, d] projected on every
-local tangent space, so its bases are already aligned between neighbouring
-centres (plain ALS from unaligned random Theta crawls: the gauge between centres
-is a slow mode).  With `FitOptions(init="synchronized")` the first restart starts instead
-from frames synchronized between the centres (`skillgeo.manifold.synchronize`): the projected
-frame is singular somewhere on any surface whose tangent planes turn by more than 180 degrees,
-and that defect survives the alternation.  Restarts run in parallel (`als_restarts`) and the one with the
+Initialisation.  Restart 0 starts from chart frames (the default, `skillgeo.manifold.chart`):
+the least-squares Jacobian dx/dy of Isomap coordinates y of the samples at every centre, which
+has no vortex (a point where a field of frames turns by a full circle and H is singular).  The
+other restarts start from projected frames: local PCA of the edge differences, weighted by each
+feature, gives the tangent space T_k at every centre and Theta_k = P_{T_k} B_r projects a random
+global frame B_r [D, d] on it, so bases are aligned between neighbouring centres (plain ALS from
+unaligned random Theta crawls: the gauge between centres is a slow mode); such a frame is
+singular somewhere on any surface whose tangent planes turn by more than 180 degrees, and that
+defect survives the alternation.  `FitOptions(init="projected")` starts every restart so, and
+"synchronized" restart 0 from frames synchronized between the centres (`skillgeo.manifold.synchronize`).
+Restarts run in parallel (`als_restarts`) and the one with the
 lowest final L is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
@@ -55,6 +57,7 @@ import numpy as np
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums
+from skillgeo.manifold.chart import isomap_chart
 from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.heldout import heldout_split, key_seed
 from skillgeo.manifold.graph import shortest_path_predecessors
@@ -98,15 +101,17 @@ class FitOptions:
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
-    init: "projected" (default): every restart from a random global frame projected on the
-      centres' local PCA planes; "synchronized": restart 0 from the synchronized local PCA frames
-      (`skillgeo.manifold.synchronize`, one more (f d) x (f d) eigendecomposition), the others
-      projected.  The lowest objective is kept either way.  On a cylinder wrapped 3/4 of a turn
-      (600 samples, 40 RBFs) it brings the largest held-out tangent error 1 sample spacing inside
-      the boundary from 27.6 to 0.3 degrees (20 RBFs: 70 to 11); where the synchronized start
-      does not win (a torus patch), the model is the projected one.  Not the default: on a swiss
-      roll (1000 samples, 40 RBFs) it wins on the objective yet leaves an 87 degree held-out spike
-      (projected: 2.6), so the objective alone does not rank starts by their worst tangent.
+    init: "chart" (default): restart 0 from the Jacobian frames of an Isomap chart of the graph
+      (`skillgeo.manifold.chart`; 32 Dijkstra runs), the others projected; "projected": every
+      restart from a random global frame projected on the centres' local PCA planes;
+      "synchronized": restart 0 from the synchronized local PCA frames (`skillgeo.manifold.synchronize`),
+      the others projected.  The lowest objective is kept either way.  Measured (float64, largest
+      held-out tangent error >= 1 sample spacing inside, 3000 points, `tests/test_fit_chart.py`),
+      chart / projected / synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg,
+      cylinder wrapped 3/4 of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40)
+      1.2 / 34.8 / 48.7; the chart restart was kept on each.  On the torus patch (total curvature
+      2 pi) frames as parallel as possible must turn once around the boundary and so leave a vortex
+      inside.  Where the graph has no chart (a disconnected graph) restart 0 is projected too.
     """
 
     lam_eps: float = 1e-3
@@ -117,7 +122,7 @@ class FitOptions:
     stop: str = "objective"
     tol_tangent: float = 1e-4
     chunk: int = 8192
-    init: str = "projected"
+    init: str = "chart"
     holdout: float = 0.1
     patience: int = 5
     tol_heldout: float = 1e-3
@@ -330,8 +335,8 @@ def _validate_options(options, width, width_scale, normalized, store_paths):
         _positive_float(getattr(options, name), f"options.{name}", allow_zero=True)
     if not _is_int(options.max_iter) or options.max_iter < 1:
         raise ValueError(f"options.max_iter: must be a positive integer, got {options.max_iter!r}")
-    if options.init not in ("projected", "synchronized"):
-        raise ValueError(f"options.init: expected 'projected' or 'synchronized', got {options.init!r}")
+    if options.init not in ("chart", "projected", "synchronized"):
+        raise ValueError(f"options.init: expected 'chart', 'projected' or 'synchronized', got {options.init!r}")
     if options.stop not in ("objective", "tangent", "heldout"):
         raise ValueError(f"options.stop: expected 'objective', 'tangent' or 'heldout', got {options.stop!r}")
     h = _positive_float(options.holdout, "options.holdout")
@@ -419,7 +424,10 @@ def fit(
         chunk = options.chunk
         Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), _padding(len(train), chunk))
         Phi_features = Phi  # the padded features themselves (the whitened coordinates replace Phi below)
-        theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init)
+        y = isomap_chart(X, train, dim, np.random.default_rng([seed, 2])) if options.init == "chart" else None
+        dY = None if y is None else jnp.pad(jnp.asarray(y[train[:, 1]] - y[train[:, 0]], dtype),
+                                            ((0, Phi.shape[0] - len(train)), (0, 0)))
+        theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init, dY)
         W = _whitening(Phi)
         T = None if W is None else W[0]
         Phi, dPhi, Phi_centres, theta0, reg = alternation_problem_jit(Phi, dPhi, Phi_centres, theta0, s2, options.lam_align,

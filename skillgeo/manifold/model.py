@@ -63,11 +63,12 @@ class FitDiagnostics:
       alternation (`FitOptions(stop="heldout")`); NaN throughout under the other stopping rules.
     frame_condition: [f] where the learnt frame degenerates: per centre, the smallest
       `frame_condition` (sigma_min / sigma_max of H) over the samples nearest to it
-      (`centre_frame_conditions`).  Residuals can miss such a spot: on a torus patch (800 samples,
-      40 RBFs, float64) an 81.6 deg tangent error six sample spacings inside the patch sits by a
-      centre whose residual is 1.8x the median (6th highest of 40) but whose frame condition is
-      0.055 (3rd lowest; median 0.27), and every held-out point with an error above 10 deg has a
-      frame condition <= 0.11 (median 0.34; `tests/test_frame_condition.py`).  NaN in a model
+      (`centre_frame_conditions`).  Residuals can miss such a spot: on a torus patch (800
+      samples, 40 RBFs, float64, the projected start) an 81.6 deg tangent error six sample
+      spacings inside the patch sits by a centre whose residual is 1.8x the median (6th highest
+      of 40) but whose frame condition is 0.055 (3rd lowest; median 0.27), and every held-out
+      point with an error above 10 deg has a frame condition <= 0.11 (median 0.34;
+      `tests/test_frame_condition.py`).  NaN in a model
       loaded from a file written before it was recorded.
     """
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 
 from skillgeo._jit import jit
 from skillgeo.manifold.alternation import local_scatter
+from skillgeo.manifold.chart import chart_frames
 from skillgeo.manifold.features import rbf_features
 from skillgeo.manifold.synchronize import polar, synchronized_frames
 
@@ -45,14 +46,20 @@ def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4
 edge_terms_jit = jit(edge_terms, static_argnums=(4, 5))
 
 
-def initial_theta(B, Phi, Delta, dim, chunk, init="projected"):
-    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d]
-    (init "synchronized": restart 0 from the synchronized frames, turned to B_0 as a whole)."""
-    C = local_scatter(Phi, Delta, chunk)  # [f, D, D] feature-weighted scatter per centre
-    _, U = jnp.linalg.eigh(C)
+def initial_theta(B, Phi, Delta, dim, chunk, init="projected", dY=None):
+    """[restarts, f, D, d] projected-frame initialisations from unit frames B [restarts, D, d];
+    init "chart": restart 0 from the chart frames of the coordinate differences dY [E, d] of the
+    edges (`skillgeo.manifold.chart`); "synchronized": restart 0 from the synchronized frames,
+    turned to B_0 as a whole."""
+    D = Delta.shape[1]
+    chart = init == "chart" and dY is not None
+    C = local_scatter(Phi, jnp.concatenate([Delta, dY], axis=1) if chart else Delta, chunk)
+    _, U = jnp.linalg.eigh(C[:, :D, :D])
     U = U[:, :, -dim:]  # [f, D, d] top-d local principal directions
     P = jnp.einsum("kDd,kFd->kDF", U, U)
     theta = jnp.einsum("kDF,rFd->rkDd", P, B)
+    if chart:
+        theta = theta.at[0].set(chart_frames(C, D))
     if init == "synchronized":
         F = synchronized_frames(U, Phi.T @ Phi)  # overlap of the centres' features over the edges
         theta = theta.at[0].set(F @ polar(jnp.einsum("kDa,Db->ab", F, B[0])))
