@@ -25,8 +25,11 @@ def main(argv=None):
     ap.add_argument("--graph-only", action="store_true", help="time the graph (and --check-n) only")
     ap.add_argument("--check-n", type=int, default=0,
                     help="also build the graph at this n with the k-d tree and check it is the same")
+    ap.add_argument("--inits", default="chart,projected",
+                    help="FitOptions.init values: the first is timed cold and warm, the others warm")
     a = ap.parse_args(argv)
     import skillgeo as sg
+    from skillgeo.manifold.chart import isomap_chart
     from benchmarks.bench_core import CompileMeter
     from benchmarks.run import sines_manifold
 
@@ -60,13 +63,21 @@ def main(argv=None):
         out.write_text(json.dumps(R, indent=1))
         if a.graph_only:
             continue
-        for name, key in (("first_call_s", 0), ("run_s", 1)):
+        t = time.perf_counter()
+        isomap_chart(X, E, 6, np.random.default_rng(0))
+        row["chart_s"] = time.perf_counter() - t  # the default start's Isomap, on the host
+        inits = a.inits.split(",")
+        runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init}_s", 1, init)
+                                                   for k, init in enumerate(inits)]
+        for name, key, init in runs:  # the first init is the default; the others, ratios in this run
             with CompileMeter() as cm:
                 t = time.perf_counter()
-                m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False)
+                m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False,
+                           options=sg.FitOptions(init=init))
                 jax.block_until_ready(m.theta)
                 row[name] = time.perf_counter() - t
             row[name.replace("_s", "") + "_compile"] = cm.as_dict()
+            print(json.dumps({name: row[name]}), flush=True)
             out.write_text(json.dumps(R, indent=1))
         row.update(iterations=int(m.diagnostics.n_iter), residual=float(m.diagnostics.residual),
                    finite=bool(np.isfinite(np.asarray(m.theta)).all()),
