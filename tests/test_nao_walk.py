@@ -115,10 +115,7 @@ def test_reach_hits_goal(left_skills):
 def test_batched_step_generation(two_steps, left_skills):
     b, start, goal = two_steps
     assert b.qpos.shape == (2, OPTS.n_swing + OPTS.n_shift - 1, 33)
-    st = np.asarray(b.status)
-    # the second step (0.10 m, between 12 sparse demonstrations) passes farther from every sample
-    # than the graph's edges reach: its swing is not certified (OFF_MANIFOLD), the first step is
-    assert st[0] == 0 and st[1] in (0, sg.Status.OFF_MANIFOLD), st
+    assert np.all(np.asarray(b.status) == 0)
     sole = np.asarray(b.sole)
     assert np.allclose(sole[:, 0, :2], start, atol=5e-4) and np.allclose(sole[:, -1, :2], goal, atol=1e-3)
     assert np.all(sole[:, : OPTS.n_swing, 2].max(1) > 0.01)  # the foot is lifted

@@ -59,9 +59,7 @@ def test_shortest_path_leaving_the_data_is_not_a_success(annulus):
     for st, conv, path, length in [(single.status, single.converged, single.path, single.length)] + [
             (batch.status[k], batch.converged[k], batch.path[k], batch.length[k]) for k in range(2)]:
         path = np.asarray(path)
-        # STALLED by the safeguard, or OFF_MANIFOLD where it rests beyond the region the graph's
-        # edges cover (the certificate's coverage term, `anchor.data_excess`): never a success
-        assert int(st) in (Status.STALLED, Status.OFF_MANIFOLD) and not bool(conv)
+        assert int(st) == Status.STALLED and not bool(conv)
         sd = np.min(np.linalg.norm(path[:, None] - X[None], axis=-1), axis=1)
         assert np.all(sd <= s * (1 + 1e-9))  # the path stayed with the data ...
         assert float(length) >= lower * (1 - 1e-9)  # ... so it cannot be the plane's geodesic

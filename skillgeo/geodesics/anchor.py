@@ -19,17 +19,8 @@ on-surface point is O(rho^3).  The normal spaces come from the learnt model, so 
 codimension, and it blends the samples within a few spacings, so one poorly fitted frame does not
 decide it.
 
-Where the data is.  Far from every sample r extrapolates the planes of the nearest ones, and a
-small |r| there vouches for nothing: on the torus patch of the anchored-geodesic tests, paths that
-cut 5 sample spacings beyond the patch's boundary had |r| <= 0.004 yet lay 0.0135 off the true
-surface.  So the certificate also counts `data_excess`, the distance from p to the region the
-neighbourhood graph covers, the union of the balls B(x_i, rho_i) with rho_i the longest graph
-edge at sample i (zero inside it; for trajectory data the graph's edges between neighbouring
-demonstrations cover the gaps between them).
-
-`off_manifold` = max over a path's points and segment midpoints of max(|r|, data_excess), in the
-data's units, is the certificate every path result carries; `default_manifold_tol` is the default
-threshold.
+`off_manifold` = max |r| over a path's points and segment midpoints, in the data's units, is the
+certificate every path result carries; `default_manifold_tol` is the default threshold.
 Cost per point (N samples, D ambient): a row of the [m, N] squared distances (shared with the
 support test), N exponentials and one row of the product of the weights with the field's table,
 N (2 D + D (D + 1) / 2) multiply-adds (D = 12, N = 500: 51 k; measured ~36 us for 18 points on one
@@ -51,8 +42,8 @@ from skillgeo.geodesics.path import frames, normal, safe_norm
 from skillgeo.manifold.model import TangentModel
 
 __all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field",
-           "cached_anchor_field", "anchor_residual", "anchor_step", "data_excess", "off_manifold",
-           "default_manifold_tol", "manifold_tolerance"]
+           "cached_anchor_field", "anchor_residual", "anchor_step", "off_manifold", "default_manifold_tol",
+           "manifold_tolerance"]
 
 # the anchor's kernel width: this many median sample spacings (about 10 samples carry the weight of
 # a point in 2-D data; a sample 5 widths farther than the nearest one weighs e^-25 of it)
@@ -69,15 +60,13 @@ class AnchorField(NamedTuple):
     (row-major)] with P_i = Q_i Q_i^T and x0 = centre (transposed: the layout XLA:CPU multiplies
     fastest); centre [D] the samples' mean (offsets from it keep the float32 sums exact to a few
     ulps of the data's extent, not of its distance from the origin); spacing [] the samples' median
-    nearest-neighbour distance; width [] the kernel width h; reach [N] per sample the longest
-    graph edge at it (0 for a sample in no edge: `data_excess`)."""
+    nearest-neighbour distance; width [] the kernel width h."""
 
     frames: jax.Array
     table: jax.Array
     centre: jax.Array
     spacing: jax.Array
     width: jax.Array
-    reach: jax.Array
 
 
 def sample_sq_distances(model: TangentModel, points: jax.Array) -> jax.Array:
@@ -110,10 +99,7 @@ def anchor_field(model: TangentModel) -> AnchorField:
     P = jnp.einsum("nDd,nEd->nDE", F, F, precision=_HIGHEST)
     iu = np.triu_indices(D)
     table = jnp.concatenate([Y, jnp.einsum("nDE,nE->nD", P, Y, precision=_HIGHEST), P[:, iu[0], iu[1]]], axis=1)
-    i, j = model.edges[:, 0], model.edges[:, 1]
-    length = jnp.sqrt(jnp.sum((X[i] - X[j]) ** 2, axis=1))
-    reach = jnp.zeros(X.shape[0], X.dtype).at[i].max(length).at[j].max(length)
-    return AnchorField(F, table.T, centre, spacing, ANCHOR_WIDTH * spacing, reach)
+    return AnchorField(F, table.T, centre, spacing, ANCHOR_WIDTH * spacing)
 
 
 _anchor_field_jit = jit(anchor_field)
@@ -162,23 +148,10 @@ def anchor_step(model: TangentModel, field: AnchorField, points: jax.Array, Q: j
     return -normal(Q, anchor_residual(model, field, points, Q, d2))
 
 
-def data_excess(model: TangentModel, field: AnchorField, points: jax.Array, d2: jax.Array | None = None) -> jax.Array:
-    """[m] how far points [m, D] lie outside the region the graph covers (module docstring):
-    max(0, min_i ||p - x_i|| - rho_i); d2 [m, N]: `sample_sq_distances` when at hand."""
-    if d2 is None:
-        d2 = sample_sq_distances(model, points)
-    dist = jnp.sqrt(jnp.maximum(d2, jnp.finfo(d2.dtype).tiny))  # finite gradients at a sample
-    return jnp.maximum(jnp.min(dist - field.reach[None, :], axis=1), 0.0)
-
-
 def off_manifold(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
                  d2: jax.Array | None = None) -> jax.Array:
-    """[] the certificate: max over points [m, D] of max(|r(p)|, `data_excess`) (frames Q [m, D, d]
-    there and d2 [m, N] when at hand)."""
-    if d2 is None:
-        d2 = sample_sq_distances(model, points)
-    r = safe_norm(anchor_residual(model, field, points, Q, d2))
-    return jnp.max(jnp.maximum(r, data_excess(model, field, points, d2)))
+    """[] max |r(p)| over points [m, D] (frames Q [m, D, d] there when at hand)."""
+    return jnp.max(safe_norm(anchor_residual(model, field, points, Q, d2)))
 
 
 def manifold_tolerance(manifold_tol, field: AnchorField) -> jax.Array:

@@ -27,7 +27,7 @@ import numpy as np
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import (
-    AnchorField, anchor_field, anchor_step, cached_anchor_field, manifold_tolerance, off_manifold,
+    AnchorField, anchor_field, anchor_residual, anchor_step, cached_anchor_field, manifold_tolerance,
 )
 from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.inputs import check_count, check_number, check_real, concrete_or_traced
@@ -60,7 +60,7 @@ class ProjectResult:
     status [] int32 (`skillgeo.Status`: NON_FINITE; OUTSIDE_SUPPORT when distance or
     support_distance exceeds the model's support; OFF_MANIFOLD when off_manifold exceeds the
     manifold tolerance; else SUCCESS); support_distance [] q to the nearest sample; off_manifold
-    [] the certificate max(|r(q)|, data_excess(q)) (`skillgeo.geodesics.anchor`)."""
+    [] |r(q)| (`skillgeo.geodesics.anchor`)."""
 
     q: jax.Array
     distance: jax.Array
@@ -81,7 +81,7 @@ def _onto_data(solver, model, q):
 
 
 def _off(solver, model, q):
-    return off_manifold(model, solver.anchor, q[None])
+    return safe_norm(anchor_residual(model, solver.anchor, q[None])[0])
 
 
 def _tolerance(solver):
@@ -174,9 +174,8 @@ class ReachResult:
     """q [D] final pose; x [T] fk(q); residual [] ||fk(q) - x_goal||; iterations [];
     status [] int32 (`skillgeo.Status`: SUCCESS when the residual <= tol with q inside the support;
     MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE (a NaN/inf residual: fk, model or inputs));
-    support_distance [] distance from q to the nearest training sample; off_manifold []
-    max(|r(q)|, data_excess(q)) (`skillgeo.geodesics.anchor`; OFF_MANIFOLD beyond the manifold
-    tolerance)."""
+    support_distance [] distance from q to the nearest training sample; off_manifold [] |r(q)|
+    (`skillgeo.geodesics.anchor`; OFF_MANIFOLD beyond the manifold tolerance)."""
 
     q: jax.Array
     x: jax.Array

@@ -55,7 +55,7 @@ import jax
 import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import (
-    AnchorField, anchor_field, anchor_residual, data_excess, manifold_tolerance, off_manifold, sample_sq_distances,
+    AnchorField, anchor_field, anchor_residual, manifold_tolerance, off_manifold, sample_sq_distances,
 )
 from skillgeo.geodesics.optimality import first_order_optimality
 from skillgeo.geodesics.path import (
@@ -260,8 +260,7 @@ def path_certificates(model: TangentModel, field: AnchorField, path, Q=None, Qm=
     if r is None:
         off = off_manifold(model, field, jnp.concatenate([path, mids]), jnp.concatenate([Q, Qm]))
     else:
-        at_points = jnp.maximum(safe_norm(r), data_excess(model, field, path))
-        off = jnp.maximum(jnp.max(at_points), off_manifold(model, field, mids, Qm))
+        off = jnp.maximum(jnp.max(safe_norm(r)), off_manifold(model, field, mids, Qm))
     return err_manifold(model, path, Qm), off, first_order_optimality(path, Q)
 
 
