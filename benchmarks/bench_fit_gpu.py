@@ -25,7 +25,7 @@ def main(argv=None):
     ap.add_argument("--graph-only", action="store_true", help="time the graph (and --check-n) only")
     ap.add_argument("--check-n", type=int, default=0,
                     help="also build the graph at this n with the k-d tree and check it is the same")
-    ap.add_argument("--inits", default="chart,projected",
+    ap.add_argument("--inits", default="projected,chart",
                     help="FitOptions.init values: the first is timed cold and warm, the others warm")
     a = ap.parse_args(argv)
     import skillgeo as sg
@@ -65,7 +65,7 @@ def main(argv=None):
             continue
         t = time.perf_counter()
         isomap_chart(X, E, 6, np.random.default_rng(0))
-        row["chart_s"] = time.perf_counter() - t  # the default start's Isomap, on the host
+        row["chart_s"] = time.perf_counter() - t  # the chart start's Isomap, on the host
         inits = a.inits.split(",")
         runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init}_s", 1, init)
                                                    for k, init in enumerate(inits)]

@@ -245,3 +245,14 @@ def test_nao_walk_data_stage_saves_then_loads(tmp_path):
     assert m2["loaded"] is True
     for k in ("left", "right"):
         np.testing.assert_array_equal(ds2[k].qpos, ds[k].qpos)
+
+
+def test_nao_render_without_an_obstacle_case_is_skipped(tmp_path):
+    """A draw whose steps were all refused makes no obstacle case (`obstacle_scene.obstacles`); the
+    render stage then says so instead of raising KeyError (it crashed a nao_walk run here)."""
+    from types import SimpleNamespace
+
+    from skillgeo.experiments.nao_walk import plots
+
+    assert plots.render(tmp_path, SimpleNamespace(n_swing=16, render_frames=5), SimpleNamespace(steps={})) == {
+        "skipped": "no obstacle case"}

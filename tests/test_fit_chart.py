@@ -1,5 +1,5 @@
-"""Chart frames (`skillgeo.manifold.chart`, the default `FitOptions(init="chart")`), issue 16's
-worst-case tangent bar.
+"""Chart frames (`skillgeo.manifold.chart`, `FitOptions(init="chart")`), issue 16's worst-case
+tangent bar.
 
 References: a rigid motion fitted by scipy's Procrustes for the Isomap coordinates of a flat patch;
 numpy's weighted least squares for the frames; the analytic tangent planes of a torus patch, a
@@ -20,6 +20,9 @@ from analytic_manifolds import Cylinder, TorusPatch
 from conftest import sample_swiss_roll
 from skillgeo.manifold.alternation import local_scatter
 from skillgeo.manifold.chart import chart_frames, isomap_chart
+
+
+CHART = sg.FitOptions(init="chart")
 
 
 def _principal_angles_deg(Q, T):
@@ -113,16 +116,16 @@ CASES = {
 
 
 @pytest.mark.parametrize("name", [pytest.param(k, marks=() if k == "cylinder" else pytest.mark.slow) for k in CASES])
-def test_default_fit_has_no_interior_tangent_defect(name):
+def test_chart_start_has_no_interior_tangent_defect(name):
     """Issue 16's bar: the largest held-out tangent error at least one sample spacing inside is
-    <= 5 deg with the default fit, float64 (projected frames left 87.5, 21.3 and 34.8 deg on
+    <= 5 deg with the chart start, float64 (projected frames left 87.5, 21.3 and 34.8 deg on
     these samples when written); the chart restart is the one kept."""
     M, n, n_rbf, per_unit = CASES[name]
     M = _roll_case() if M is None else M
     X, _ = M.sample(np.random.default_rng(0), n)
     h = _spacing(X)
     with jax.enable_x64(True):
-        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=n_rbf, key=jax.random.key(0))
+        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=n_rbf, key=jax.random.key(0), options=CHART)
         Xh, Uh = M.sample(np.random.default_rng(5), 3000, margin=h if per_unit is None else h * per_unit)
         Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh)))
     err = _principal_angles_deg(Q, M.tangent(Uh))
@@ -132,26 +135,26 @@ def test_default_fit_has_no_interior_tangent_defect(name):
 
 
 def test_float32_fit_of_the_cylinder_matches_the_bar():
-    """What users run by default: float32, the same samples as the float64 case above."""
+    """float32 (what users run by default), the same samples as the float64 case above."""
     M = Cylinder(0.75)
     X, _ = M.sample(np.random.default_rng(0), 600)
     Xh, Uh = M.sample(np.random.default_rng(5), 3000, margin=_spacing(X))
     with jax.enable_x64(False):
-        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=20, key=jax.random.key(0))
+        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=20, key=jax.random.key(0), options=CHART)
         assert m.theta.dtype == jnp.float32
         Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh, jnp.float32)), np.float64)
     Q, _ = np.linalg.qr(Q)
     assert _principal_angles_deg(Q, M.tangent(Uh)).max() <= 5.0
 
 
-def test_projected_start_still_available_and_worse_here():
-    """The bar needs the chart: on the same cylinder the projected start leaves a defect (the test
-    can fail if the chart were not what fixes it)."""
+def test_projected_start_the_default_leaves_a_defect_here():
+    """The bar needs the chart: on the same cylinder the default projected start leaves a defect
+    (the test can fail if the chart were not what fixes it)."""
     M = Cylinder(0.75)
     X, _ = M.sample(np.random.default_rng(0), 600)
     E = sg.neighborhood_graph(X)
     with jax.enable_x64(True):
-        m = sg.fit(X, E, dim=2, n_rbf=20, key=jax.random.key(0), options=sg.FitOptions(init="projected"))
+        m = sg.fit(X, E, dim=2, n_rbf=20, key=jax.random.key(0))
         Xh, Uh = M.sample(np.random.default_rng(5), 3000, margin=_spacing(X))
         Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh)))
     assert _principal_angles_deg(Q, M.tangent(Uh)).max() > 10.0

@@ -38,7 +38,7 @@ def test_fit_records_the_per_centre_minimum(cap_model):
 def torus():
     M = TorusPatch()
     X, _ = M.sample(np.random.default_rng(0), 800)
-    # the projected start: the default chart start has no defect here (tests/test_fit_chart.py)
+    # the default projected start (the chart start has no defect here: tests/test_fit_chart.py)
     m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=40, key=jax.random.key(0),
                options=sg.FitOptions(init="projected"))
     Xh, Uh = M.sample(np.random.default_rng(5), 3000)

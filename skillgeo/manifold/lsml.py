@@ -19,16 +19,14 @@ subproblem is a linear least-squares problem (`eps_step`, `theta_step`):
       one (f d) x (f d) system shared by all D rows.
 
 Every alternation lowers L (`FitDiagnostics.objective_history` records it).
-Initialisation.  Restart 0 starts from chart frames (the default, `skillgeo.manifold.chart`):
-the least-squares Jacobian dx/dy of Isomap coordinates y of the samples at every centre, which
-has no vortex (a point where a field of frames turns by a full circle and H is singular).  The
-other restarts start from projected frames: local PCA of the edge differences, weighted by each
-feature, gives the tangent space T_k at every centre and Theta_k = P_{T_k} B_r projects a random
-global frame B_r [D, d] on it, so bases are aligned between neighbouring centres (plain ALS from
-unaligned random Theta crawls: the gauge between centres is a slow mode); such a frame is
+Initialisation ("projected frames", the default): local PCA of the edge differences, weighted by
+each feature, gives the tangent space T_k at every centre and Theta_k = P_{T_k} B_r projects a
+random global frame B_r [D, d] on it, so bases are aligned between neighbouring centres (plain ALS
+from unaligned random Theta crawls: the gauge between centres is a slow mode).  Such a frame is
 singular somewhere on any surface whose tangent planes turn by more than 180 degrees, and that
-defect survives the alternation.  `FitOptions(init="projected")` starts every restart so, and
-"synchronized" restart 0 from frames synchronized between the centres (`skillgeo.manifold.synchronize`).
+defect (a vortex of the frame field) survives the alternation.  `FitOptions(init="chart")` starts
+restart 0 instead from the Jacobian frames of an Isomap chart (`skillgeo.manifold.chart`), which
+have none; "synchronized" from frames synchronized between the centres (`skillgeo.manifold.synchronize`).
 Restarts run in parallel (`als_restarts`) and the one with the
 lowest final L is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
@@ -101,17 +99,19 @@ class FitOptions:
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
-    init: "chart" (default): restart 0 from the Jacobian frames of an Isomap chart of the graph
-      (`skillgeo.manifold.chart`; 32 Dijkstra runs), the others projected; "projected": every
-      restart from a random global frame projected on the centres' local PCA planes;
+    init: "projected" (default): every restart from a random global frame projected on the
+      centres' local PCA planes; "chart": restart 0 from the Jacobian frames of an Isomap chart of
+      the graph (`skillgeo.manifold.chart`; 32 Dijkstra runs), the others projected;
       "synchronized": restart 0 from the synchronized local PCA frames (`skillgeo.manifold.synchronize`),
       the others projected.  The lowest objective is kept either way.  Measured (float64, largest
       held-out tangent error >= 1 sample spacing inside, 3000 points, `tests/test_fit_chart.py`),
       chart / projected / synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg,
       cylinder wrapped 3/4 of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40)
-      1.2 / 34.8 / 48.7; the chart restart was kept on each.  On the torus patch (total curvature
-      2 pi) frames as parallel as possible must turn once around the boundary and so leave a vortex
-      inside.  Where the graph has no chart (a disconnected graph) restart 0 is projected too.
+      1.2 / 34.8 / 48.7; the chart restart was kept on each.  Not the default: on the default
+      nao_walk run the chart start's skill models certified 7 of 16 random steps (5 swings
+      OFF_MANIFOLD, 4 STALLED) against 14 with the projected start, so a lower objective and
+      straighter frames on analytic patches do not carry over to sparse demonstrations; and at
+      n = 100,000 (D = 30) it added 13% to the GPU fit.
     """
 
     lam_eps: float = 1e-3
@@ -122,7 +122,7 @@ class FitOptions:
     stop: str = "objective"
     tol_tangent: float = 1e-4
     chunk: int = 8192
-    init: str = "chart"
+    init: str = "projected"
     holdout: float = 0.1
     patience: int = 5
     tol_heldout: float = 1e-3

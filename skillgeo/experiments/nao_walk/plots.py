@@ -113,6 +113,8 @@ def render(out: Path, cfg, obst) -> dict:
     from skillgeo.robots.nao import scene
     from skillgeo.sim import render as rd
 
+    if not obst.steps:  # the draw made no obstacle case (every drawn step refused): nothing to show
+        return {"skipped": "no obstacle case"}
     k, n = 0, cfg.n_swing
     sup0 = gen.default_support_xy(0)
     off = np.array([sup0[0], sup0[1], 0.0])
