@@ -108,10 +108,11 @@ class FitOptions:
       chart / projected / synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg,
       cylinder wrapped 3/4 of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40)
       1.2 / 34.8 / 48.7; the chart restart was kept on each.  Not the default: on the default
-      nao_walk run the chart start's skill models certified 7 of 16 random steps (5 swings
+      nao_walk run the chart start's skill models certified 7 of 16 random steps (5 steps
       OFF_MANIFOLD, 4 STALLED) against 14 with the projected start, so a lower objective and
       straighter frames on analytic patches do not carry over to sparse demonstrations; and at
-      n = 100,000 (D = 30) it added 13% to the GPU fit.
+      n = 100,000 (D = 30) it added 13% to the GPU fit.  Where the graph has no chart (a sample
+      the landmarks cannot reach) "chart" starts every restart projected.
     """
 
     lam_eps: float = 1e-3
