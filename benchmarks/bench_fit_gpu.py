@@ -77,6 +77,9 @@ def main(argv=None):
                 jax.block_until_ready(m.theta)
                 row[name] = time.perf_counter() - t
             row[name.replace("_s", "") + "_compile"] = cm.as_dict()
+            # below FitOptions.min_frame_condition everywhere: "projected" ran its chart restart
+            row[name.replace("_s", "") + "_frame_conditions"] = np.asarray(
+                m.diagnostics.restart_frame_condition).round(4).tolist()
             print(json.dumps({name: row[name]}), flush=True)
             out.write_text(json.dumps(R, indent=1))
         row.update(iterations=int(m.diagnostics.n_iter), residual=float(m.diagnostics.residual),

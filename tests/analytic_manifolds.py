@@ -70,7 +70,11 @@ class TorusPatch:
         return np.sum(np.sqrt(((self.R + self.r * np.cos(th)) * du[:, 0]) ** 2 + (self.r * du[:, 1]) ** 2))
 
     def geodesic_length(self, ua, ub, m: int = 400):
-        out = []
+        return self.geodesics(ua, ub, m)[0]
+
+    def geodesics(self, ua, ub, m: int = 400):
+        """(lengths [k], paths [k, m + 1, 2] in (phi, theta)) of the true geodesics from ua to ub."""
+        out, paths = [], []
         for a, b in zip(ua, ub):
             t = np.linspace(0, 1, m + 1)[1:-1, None]
             x0 = (a + t * (b - a)).ravel()
@@ -92,8 +96,13 @@ class TorusPatch:
                 return e, g[1:-1].ravel()
 
             res = minimize(energy, x0, jac=True, method="L-BFGS-B", options=dict(maxiter=20000, gtol=1e-12, ftol=1e-15))
-            out.append(self._length(np.concatenate([a[None], res.x.reshape(-1, 2), b[None]])))
-        return np.asarray(out)
+            paths.append(np.concatenate([a[None], res.x.reshape(-1, 2), b[None]]))
+            out.append(self._length(paths[-1]))
+        return np.asarray(out), np.asarray(paths)
+
+    def inside(self, u, tol: float = 0.0):
+        """[...] bool: coordinates u [..., 2] within the patch (by tol radians)."""
+        return np.all((u >= self.lo - tol) & (u <= self.hi + tol), axis=-1)
 
 
 class CircleProduct:

@@ -246,13 +246,15 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     assert m2.max_hops == cap_model.max_hops
     np.testing.assert_array_equal(np.asarray(m2.diagnostics.objective_history),
                                   np.asarray(cap_model.diagnostics.objective_history))
+    np.testing.assert_array_equal(np.asarray(m2.diagnostics.restart_frame_condition),
+                                  np.asarray(cap_model.diagnostics.restart_frame_condition))
     # a version-1 file written before objective_history was recorded still loads (NaN history)
     np.testing.assert_array_equal(np.asarray(m2.diagnostics.centre_residuals),
                                   np.asarray(cap_model.diagnostics.centre_residuals))
     # a version-1 file written before objective_history / centre_residuals were recorded still loads (NaN)
     data = dict(np.load(p))
     del data["diag_objective_history"], data["diag_centre_residuals"], data["diag_heldout_history"]
-    del data["diag_frame_condition"]
+    del data["diag_frame_condition"], data["diag_restart_frame_condition"]
     older = tmp_path / "older.npz"
     np.savez(older, **data)
     m3 = sg.load(older)
@@ -264,6 +266,8 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     assert m3.diagnostics.heldout_history.shape == cap_model.diagnostics.err_history.shape
     assert np.all(np.isnan(np.asarray(m3.diagnostics.frame_condition)))
     assert m3.diagnostics.frame_condition.shape == cap_model.theta.shape[:1]
+    assert np.all(np.isnan(np.asarray(m3.diagnostics.restart_frame_condition)))
+    assert m3.diagnostics.restart_frame_condition.shape == cap_model.diagnostics.restart_errors.shape
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

@@ -147,17 +147,77 @@ def test_float32_fit_of_the_cylinder_matches_the_bar():
     assert _principal_angles_deg(Q, M.tangent(Uh)).max() <= 5.0
 
 
-def test_projected_start_the_default_leaves_a_defect_here():
-    """The bar needs the chart: on the same cylinder the default projected start leaves a defect
-    (the test can fail if the chart were not what fixes it)."""
+def _cylinder_fit(options, x64=True):
     M = Cylinder(0.75)
     X, _ = M.sample(np.random.default_rng(0), 600)
-    E = sg.neighborhood_graph(X)
-    with jax.enable_x64(True):
-        m = sg.fit(X, E, dim=2, n_rbf=20, key=jax.random.key(0))
+    with jax.enable_x64(x64):
+        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=20, key=jax.random.key(0), options=options)
         Xh, Uh = M.sample(np.random.default_rng(5), 3000, margin=_spacing(X))
         Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh)))
-    assert _principal_angles_deg(Q, M.tangent(Uh)).max() > 10.0
+    return m, _principal_angles_deg(Q, M.tangent(Uh))
+
+
+def _kept(m):
+    d = m.diagnostics
+    return int(np.argmin(np.abs(np.asarray(d.restart_errors) - float(d.objective_history[int(d.n_iter) - 1]))))
+
+
+def test_projected_frames_alone_leave_a_defect_here_and_say_so():
+    """The bar needs the chart: on the same cylinder projected frames alone (the fit without the
+    vortex rule) leave a defect (the test can fail if the chart were not what fixes it), and every
+    restart's frame condition is below the default threshold, which is what runs the chart."""
+    m, err = _cylinder_fit(sg.FitOptions(min_frame_condition=0.0))
+    assert err.max() > 10.0
+    assert np.all(np.asarray(m.diagnostics.restart_frame_condition) < sg.FitOptions().min_frame_condition)
+
+
+def test_the_default_fit_runs_the_chart_where_every_projected_restart_has_a_vortex():
+    """Issue 16's bar with the default options, float64: restart 0 is the chart restart, the only
+    one above the threshold, and it is kept."""
+    m, err = _cylinder_fit(sg.FitOptions())
+    fc = np.asarray(m.diagnostics.restart_frame_condition)
+    tau = sg.FitOptions().min_frame_condition
+    assert fc[0] >= tau and np.all(fc[1:] < tau), fc
+    assert _kept(m) == 0
+    assert err.max() <= 5.0, err.max()
+
+
+def test_a_restart_without_a_vortex_beats_a_lower_objective_with_one():
+    """A threshold between the restarts' frame conditions keeps the lowest objective among those
+    above it, not the lowest objective overall (no chart restart runs: some restart stays above)."""
+    m0, _ = _cylinder_fit(sg.FitOptions(min_frame_condition=0.0))
+    fc, obj = np.asarray(m0.diagnostics.restart_frame_condition), np.asarray(m0.diagnostics.restart_errors)
+    order = np.sort(fc)
+    tau = 0.5 * (order[-1] + order[-2]) if order[-1] > order[-2] else 0.5 * (order[-1] + order[-3])
+    above = fc >= tau
+    assert above.any() and not above[np.argmin(obj)], (fc, obj)  # the case the rule is for
+    m, _ = _cylinder_fit(sg.FitOptions(min_frame_condition=float(tau)))
+    np.testing.assert_array_equal(np.asarray(m.diagnostics.restart_errors), obj)  # the same restarts
+    assert _kept(m) == int(np.flatnonzero(above)[np.argmin(obj[above])])
+    assert _kept(m0) == int(np.argmin(obj))
+
+
+def test_restart_frame_conditions_are_numpys_singular_value_ratios():
+    from skillgeo.manifold.alternation import restart_frame_conditions
+
+    rng = np.random.default_rng(1)
+    R, m, f, D, d = 3, 1024, 6, 5, 2
+    theta, Phi = rng.normal(size=(R, f, D, d)), rng.uniform(size=(m, f))
+    valid = np.arange(m) < 1000
+    theta[1, :, :, 1] = theta[1, :, :, 0] + 1e-3 * theta[1, :, :, 1]  # nearly parallel columns
+    with jax.enable_x64(True):
+        got = np.asarray(restart_frame_conditions(jnp.asarray(theta), jnp.asarray(Phi), jnp.asarray(valid), 256))
+    s = np.linalg.svd(np.einsum("mf,rfDd->rmDd", Phi[:1000], theta), compute_uv=False)
+    np.testing.assert_allclose(got, (s[..., -1] / s[..., 0]).min(axis=1), rtol=1e-9)
+    assert got[1] < 1e-2 < got[0]
+
+
+def test_min_frame_condition_is_checked():
+    X = np.random.default_rng(0).normal(size=(30, 3))
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="options.min_frame_condition"):
+            sg.fit(X, sg.neighborhood_graph(X), 2, 4, key=jax.random.key(0),
+                   options=sg.FitOptions(min_frame_condition=bad))
 
 
 def test_unknown_init_is_refused():

@@ -38,9 +38,9 @@ def test_fit_records_the_per_centre_minimum(cap_model):
 def torus():
     M = TorusPatch()
     X, _ = M.sample(np.random.default_rng(0), 800)
-    # the default projected start (the chart start has no defect here: tests/test_fit_chart.py)
+    # projected frames alone (the chart restart the default adds here has no defect: tests/test_fit_chart.py)
     m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=40, key=jax.random.key(0),
-               options=sg.FitOptions(init="projected"))
+               options=sg.FitOptions(init="projected", min_frame_condition=0.0))
     Xh, Uh = M.sample(np.random.default_rng(5), 3000)
     Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh)))
     err = np.array([np.degrees(subspace_angles(q, t).max()) for q, t in zip(Q, M.tangent(Uh))])

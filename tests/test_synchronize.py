@@ -56,7 +56,8 @@ def cylinder_fits():
     X, _ = M.sample(np.random.default_rng(0), 600)
     E = sg.neighborhood_graph(X)
     with jax.enable_x64(True):
-        fits = {init: sg.fit(X, E, dim=2, n_rbf=40, key=jax.random.key(0), options=sg.FitOptions(init=init))
+        fits = {init: sg.fit(X, E, dim=2, n_rbf=40, key=jax.random.key(0),
+                             options=sg.FitOptions(init=init, min_frame_condition=0.0))
                 for init in ("projected", "synchronized")}
     return M, X, fits
 
@@ -64,7 +65,8 @@ def cylinder_fits():
 def test_synchronized_start_removes_the_interior_defect(cylinder_fits):
     """Held-out points at least one sample spacing inside the boundary: the largest principal angle
     to the true tangent plane is <= 5 deg with the synchronized start (issue 16's bar); the
-    projected start leaves a defect above it on this seed (27.6 deg when written)."""
+    projected start leaves a defect above it on this seed (27.6 deg when written); both without the
+    vortex rule (`FitOptions.min_frame_condition`), whose chart restart would fix the projected fit."""
     M, X, fits = cylinder_fits
     spacing = np.median(np.sort(np.linalg.norm(X[:, None] - X[None], axis=-1), axis=1)[:, 1])
     Xh, Uh = M.sample(np.random.default_rng(5), 2000, margin=spacing)

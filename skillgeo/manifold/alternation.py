@@ -40,6 +40,7 @@ __all__ = [
     "centre_sums",
     "eps_and_data",
     "local_scatter",
+    "restart_frame_conditions",
     "normal_equations",
     "spd_solve",
     "tangent_change",
@@ -202,6 +203,24 @@ def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, ch
 
     zR = jnp.zeros((R,), theta.dtype)
     return jax.lax.fori_loop(0, n, body, (jnp.zeros((R, E, d), theta.dtype), zR, zR))
+
+
+def restart_frame_conditions(theta: jax.Array, Phi: jax.Array, valid: jax.Array, chunk: int) -> jax.Array:
+    """[R] per restart, the smallest frame condition sigma_min / sigma_max of H(x) = sum_k phi_k(x)
+    Theta_k over the points whose features are the rows of Phi [m, f] (m a multiple of chunk; valid
+    [m] bool: the rows that count), for theta [R, f, D, d] in the same coordinates as Phi
+    (`skillgeo.manifold.model.frame_condition` for R models at once; `FitOptions.min_frame_condition`).
+    From the eigenvalues of the d x d Gram matrices H^T H, `chunk` points at a time: no [R, m, D, d]."""
+    def one(args):
+        phi, ok = args
+        H = jnp.einsum("cf,rfDd->rcDd", phi, theta, precision=jax.lax.Precision.HIGHEST)
+        ev = jnp.linalg.eigvalsh(jnp.einsum("rcDa,rcDb->rcab", H, H, precision=jax.lax.Precision.HIGHEST))
+        fc = jnp.sqrt(jnp.maximum(ev[..., 0], 0.0) / jnp.maximum(ev[..., -1], jnp.finfo(ev.dtype).tiny))
+        return jnp.min(jnp.where(ok[None], fc, jnp.inf), axis=1)
+
+    m = Phi.shape[0]
+    per_chunk = jax.lax.map(one, (Phi.reshape(m // chunk, chunk, -1), valid.reshape(m // chunk, chunk)))
+    return jnp.min(per_chunk, axis=0)
 
 
 def local_scatter(Phi: jax.Array, Delta: jax.Array, chunk: int) -> jax.Array:

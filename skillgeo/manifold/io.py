@@ -34,8 +34,9 @@ _ARRAYS = ("theta", "centres", "width", "samples", "edges", "support")
 _FINITE = ("theta", "centres", "width", "samples", "support")  # parameters that must be finite
 _DIAG = ("err_history", "restart_errors", "n_iter", "residual")
 # diagnostics written since they were recorded; older version-1 files lack them: NaN, shaped like
-# err_history [max_iter] or like the features [f] (theta's first axis)
-OPTIONAL_DIAG = ("objective_history", "centre_residuals", "heldout_history", "frame_condition")
+# err_history [max_iter], like the features [f] (theta's first axis) or like restart_errors [restarts]
+OPTIONAL_DIAG = ("objective_history", "centre_residuals", "heldout_history", "frame_condition",
+                 "restart_frame_condition")
 STALE_TMP_S = 3600.0  # a temporary file with no live owner we can identify is stale after this long
 _TMP = re.compile(r"^\.tmp-(?:(?P<host>[A-Za-z0-9_.]+)-(?P<pid>\d+)-)?[A-Za-z0-9_]*\.npz$")
 
@@ -217,7 +218,8 @@ def load(path) -> TangentModel:
     diag = {k: jnp.asarray(data[f"diag_{k}"]) for k in _DIAG}
     for k in OPTIONAL_DIAG:
         key = f"diag_{k}"
-        like = data["theta"][:, 0, 0] if k in ("centre_residuals", "frame_condition") else diag["err_history"]
+        like = {"centre_residuals": data["theta"][:, 0, 0], "frame_condition": data["theta"][:, 0, 0],
+                "restart_frame_condition": diag["restart_errors"]}.get(k, diag["err_history"])
         diag[k] = jnp.asarray(data[key]) if key in data else jnp.full(np.shape(like), jnp.nan, diag["err_history"].dtype)
     diag = FitDiagnostics(**diag)
     return TangentModel(

@@ -24,11 +24,13 @@ each feature, gives the tangent space T_k at every centre and Theta_k = P_{T_k} 
 random global frame B_r [D, d] on it, so bases are aligned between neighbouring centres (plain ALS
 from unaligned random Theta crawls: the gauge between centres is a slow mode).  Such a frame is
 singular somewhere on any surface whose tangent planes turn by more than 180 degrees, and that
-defect (a vortex of the frame field) survives the alternation.  `FitOptions(init="chart")` starts
-restart 0 instead from the Jacobian frames of an Isomap chart (`skillgeo.manifold.chart`), which
-have none; "synchronized" from frames synchronized between the centres (`skillgeo.manifold.synchronize`).
+defect (a vortex of the frame field) survives the alternation.  Where every projected restart ends
+with one (its `frame_condition` falls under `FitOptions.min_frame_condition` at some sample), restart
+0 runs again from the Jacobian frames of an Isomap chart (`skillgeo.manifold.chart`), which have
+none; `FitOptions(init="chart")` always starts restart 0 there, "synchronized" from frames
+synchronized between the centres (`skillgeo.manifold.synchronize`).
 Restarts run in parallel (`als_restarts`) and the one with the
-lowest final L is kept; each stops when the relative improvement of L falls under
+lowest final L among those without a vortex is kept; each stops when the relative improvement of L falls under
 `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
 edges of held-out samples, which the fit does not see, stops improving,
@@ -54,12 +56,13 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums
+from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums, restart_frame_conditions
 from skillgeo.manifold.chart import isomap_chart
 from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.heldout import heldout_split, key_seed
 from skillgeo.manifold.graph import shortest_path_predecessors
-from skillgeo.manifold.problem import alternation_problem_jit, edge_terms_jit, initial_theta_jit, pad_rows_jit
+from skillgeo.manifold.problem import (alternation_problem_jit, chunked_features, edge_terms_jit, initial_theta_jit,
+                                      pad_rows_jit)
 from skillgeo.manifold.model import FitDiagnostics, TangentModel, centre_frame_conditions
 
 __all__ = [
@@ -100,19 +103,25 @@ class FitOptions:
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
     init: "projected" (default): every restart from a random global frame projected on the
-      centres' local PCA planes; "chart": restart 0 from the Jacobian frames of an Isomap chart of
-      the graph (`skillgeo.manifold.chart`; 32 Dijkstra runs), the others projected;
-      "synchronized": restart 0 from the synchronized local PCA frames (`skillgeo.manifold.synchronize`),
-      the others projected.  The lowest objective is kept either way.  Measured (float64, largest
-      held-out tangent error >= 1 sample spacing inside, 3000 points, `tests/test_fit_chart.py`),
-      chart / projected / synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg,
-      cylinder wrapped 3/4 of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40)
-      1.2 / 34.8 / 48.7; the chart restart was kept on each.  Not the default: on the default
-      nao_walk run the chart start's skill models certified 7 of 16 random steps (5 steps
-      OFF_MANIFOLD, 4 STALLED) against 14 with the projected start, so a lower objective and
-      straighter frames on analytic patches do not carry over to sparse demonstrations; and at
-      n = 100,000 (D = 30) it added 13% to the GPU fit.  Where the graph has no chart (a sample
-      the landmarks cannot reach) "chart" starts every restart projected.
+      centres' local PCA planes, and where every one of them ends with a vortex (see
+      min_frame_condition) restart 0 runs again from the Jacobian frames of an Isomap chart of the
+      graph (`skillgeo.manifold.chart`; 32 Dijkstra runs); "chart": restart 0 from the chart
+      frames whatever the others do; "synchronized": restart 0 from the synchronized local PCA
+      frames (`skillgeo.manifold.synchronize`).  Measured (float64, largest held-out tangent error
+      >= 1 sample spacing inside, 3000 points, `tests/test_fit_chart.py`), chart / projected only /
+      synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg, cylinder wrapped 3/4
+      of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40) 1.2 / 34.8 / 48.7; on all
+      three every projected restart has a vortex, so the default runs the chart restart and keeps it.
+      The chart is not the first start: on the Nao swing skills its restart ends with a vortex
+      (frame condition 0.010 and 0.006) where projected restarts have none (>= 0.37), and at
+      n = 100,000 (D = 30) it added 13% to the GPU fit.  Where the graph has no chart (a sample the
+      landmarks cannot reach) "chart" starts every restart projected.
+    min_frame_condition: the restarts whose frame field degenerates somewhere, smallest
+      sigma_min / sigma_max of H over the samples (`skillgeo.manifold.model.frame_condition`,
+      `FitDiagnostics.restart_frame_condition`) below it, are kept only when no restart stays above
+      it; 0 switches the rule and the chart restart of init "projected" off (the fit before them).
+      Measured: restarts with an interior tangent defect on the three manifolds above, and the chart
+      restarts of the Nao swings, 0.001-0.020; the kept restarts of nao_walk's four skills >= 0.049.
     """
 
     lam_eps: float = 1e-3
@@ -124,6 +133,7 @@ class FitOptions:
     tol_tangent: float = 1e-4
     chunk: int = 8192
     init: str = "projected"
+    min_frame_condition: float = 0.03
     holdout: float = 0.1
     patience: int = 5
     tol_heldout: float = 1e-3
@@ -199,6 +209,8 @@ def centre_residuals(theta, eps, Phi, Delta, chunk: int | None = None) -> jax.Ar
 
 centre_residuals_jit = jit(centre_residuals, static_argnums=(4,))
 centre_frame_conditions_jit = jit(centre_frame_conditions)
+restart_frame_conditions_jit = jit(restart_frame_conditions, static_argnums=(3,))
+chunked_features_jit = jit(chunked_features, static_argnums=(3, 4))
 
 
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
@@ -216,6 +228,16 @@ def _restart(st: ALSState, best, T):
 
 
 _restart_jit = jit(_restart)
+
+
+def _chart_differences(X, edges, dim, seed, rows, dtype):
+    """[rows, dim] the Isomap chart's coordinate differences y_j - y_i over the edges [E, 2] (zero rows
+    pad them to rows), the chart start's dY (`skillgeo.manifold.problem.initial_theta`), or None where
+    the graph has no chart."""
+    y = isomap_chart(X, edges, dim, np.random.default_rng([seed, 2]))
+    if y is None:
+        return None
+    return jnp.pad(jnp.asarray(y[edges[:, 1]] - y[edges[:, 0]], dtype), ((0, rows - len(edges)), (0, 0)))
 
 
 def _random_frames(key, restarts, D, dim):
@@ -346,6 +368,9 @@ def _validate_options(options, width, width_scale, normalized, store_paths):
     if not _is_int(options.patience) or options.patience < 1:
         raise ValueError(f"options.patience: must be a positive integer, got {options.patience!r}")
     _positive_float(options.tol_heldout, "options.tol_heldout", allow_zero=True)
+    if _positive_float(options.min_frame_condition, "options.min_frame_condition", allow_zero=True) >= 1.0:
+        raise ValueError(f"options.min_frame_condition: a frame condition lies in [0, 1]; expected a value "
+                         f"in [0, 1), got {options.min_frame_condition!r}")
     if not _is_int(options.chunk) or options.chunk < 512 or options.chunk % 512:
         raise ValueError(f"options.chunk: must be a positive multiple of 512, got {options.chunk!r}")
     if width is None:
@@ -381,7 +406,8 @@ def fit(
         distinct samples).
       key: a `jax.random.key`; the same key gives the same model (and, to rounding, the same
         model in float32 and float64: centres and initial frames are drawn in float64).
-      restarts: random restarts run in parallel; the lowest objective is kept.
+      restarts: random restarts run in parallel; the lowest objective among those without a vortex
+        (`FitOptions.min_frame_condition`) is kept.
       centres: optional [n_rbf, D] RBF centres (default: k-means of X).
       width: optional RBF width > 0 (default: width_scale * median nearest-centre distance,
         width_scale > 0).
@@ -425,9 +451,7 @@ def fit(
         chunk = options.chunk
         Phi, Delta, dPhi = pad_rows_jit((Phi, Delta, dPhi), _padding(len(train), chunk))
         Phi_features = Phi  # the padded features themselves (the whitened coordinates replace Phi below)
-        y = isomap_chart(X, train, dim, np.random.default_rng([seed, 2])) if options.init == "chart" else None
-        dY = None if y is None else jnp.pad(jnp.asarray(y[train[:, 1]] - y[train[:, 0]], dtype),
-                                            ((0, Phi.shape[0] - len(train)), (0, 0)))
+        dY = _chart_differences(X, train, dim, seed, Phi.shape[0], dtype) if options.init == "chart" else None
         theta0 = initial_theta_jit(jnp.asarray(B, dtype), Phi, Delta, dim, chunk, options.init, dY)
         W = _whitening(Phi)
         T = None if W is None else W[0]
@@ -449,10 +473,34 @@ def fit(
             f"{jnp.dtype(dtype).name}); use fewer RBFs (n_rbf), a larger width_scale or width, larger "
             f"regularisers (options.lam_theta, options.lam_eps), or float64 "
             f"(jax.config.update('jax_enable_x64', True))")
+    with jax.default_matmul_precision("highest"):
+        Phi_s = chunked_features_jit(jnp.pad(Xj, ((0, _padding(n, chunk)), (0, 0))), cj, wj, normalized, chunk)
+        Phi_s = Phi_s if T is None else Phi_s @ T
+
+    def frame_conditions(state):  # [R] the smallest frame condition over the samples, per restart
+        return restart_frame_conditions_jit(state.theta, Phi_s, jnp.arange(Phi_s.shape[0]) < n, min(chunk, Phi_s.shape[0]))
+
+    fc = frame_conditions(st)
+    tau = options.min_frame_condition
+    if tau > 0 and options.init == "projected" and not bool(jnp.any(finite & (fc >= tau))):
+        # every projected restart holds a vortex: restart 0 again, from the frames of a chart
+        dY = _chart_differences(X, train, dim, seed, Delta.shape[0], dtype)
+        if dY is not None:
+            with jax.default_matmul_precision("highest"):
+                theta_c = initial_theta_jit(jnp.asarray(B[:1], dtype), Phi_features, Delta, dim, chunk, "chart", dY)
+                theta_c = theta_c if W is None else jnp.einsum("jk,rkDd->rjDd", W[1], theta_c)
+            st_c = als_restarts(theta_c, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol,
+                                options.tol_tangent, options.max_iter, options.stop, chunk, heldout)
+            st = jax.tree.map(lambda a, b: a.at[0].set(b[0]), st, st_c)
+            fc = fc.at[0].set(frame_conditions(st_c)[0])
+            finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
     rank = st.heldout if held is not None else st.loss  # the held-out rule keeps the best held-out restart
     if not bool(jnp.any(finite & jnp.isfinite(rank))):
         rank = st.loss
-    best = int(jnp.nanargmin(jnp.where(finite & jnp.isfinite(rank), rank, jnp.nan)))
+    usable = finite & jnp.isfinite(rank)
+    if bool(jnp.any(usable & (fc >= tau))):  # a frame field without a vortex beats any with one
+        usable = usable & (fc >= tau)
+    best = int(jnp.nanargmin(jnp.where(usable, rank, jnp.nan)))
     theta, eps, history, objective_history, heldout_history, n_iter = _restart_jit(st, best, T)
     if not bool(jnp.all(jnp.isfinite(theta))):  # pragma: no cover - T is finite, Psi is finite
         raise ValueError("fit: the fitted parameters overflowed; use fewer RBFs (n_rbf) or float64")
@@ -474,6 +522,7 @@ def fit(
         err_history=history,
         objective_history=objective_history,
         restart_errors=st.loss,
+        restart_frame_condition=fc,
         n_iter=n_iter,
         residual=history[n_iter - 1],
         centre_residuals=per_centre,

@@ -38,7 +38,7 @@ _HIGHEST = jax.lax.Precision.HIGHEST
 @partial(
     jax.tree_util.register_dataclass,
     data_fields=["err_history", "restart_errors", "n_iter", "residual", "objective_history", "centre_residuals",
-                 "heldout_history", "frame_condition"],
+                 "heldout_history", "frame_condition", "restart_frame_condition"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +70,10 @@ class FitDiagnostics:
       point with an error above 10 deg has a frame condition <= 0.11 (median 0.34;
       `tests/test_frame_condition.py`).  NaN in a model
       loaded from a file written before it was recorded.
+    restart_frame_condition: [restarts] per restart, the smallest frame condition over the samples:
+      below `FitOptions.min_frame_condition` its frame field has a vortex, and a restart without one
+      is kept first (`skillgeo.manifold.lsml.fit`).  NaN in a model loaded from a file written before
+      it was recorded.
     """
 
     err_history: jax.Array
@@ -80,6 +84,7 @@ class FitDiagnostics:
     centre_residuals: jax.Array
     heldout_history: jax.Array
     frame_condition: jax.Array
+    restart_frame_condition: jax.Array
 
 
 @partial(

@@ -14,7 +14,7 @@ from skillgeo.manifold.chart import chart_frames
 from skillgeo.manifold.features import rbf_features
 from skillgeo.manifold.synchronize import polar, synchronized_frames
 
-__all__ = ["alternation_problem", "edge_terms", "initial_theta", "pad_rows"]
+__all__ = ["alternation_problem", "chunked_features", "edge_terms", "initial_theta", "pad_rows"]
 
 
 def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4096):
@@ -27,20 +27,25 @@ def edge_terms(X, centres, width, edges, normalized: bool = True, chunk: int = 4
     chunk: on an H200 at n = 10^4 XLA flagged that compile as very slow and the fit did not
     finish in 300 s).  At most one chunk: one vectorised call.  Jitted (`edge_terms_jit`): traced
     eagerly, its ~20 small operations were compiled one by one for every graph size."""
-    one = jax.vmap(lambda p: rbf_features(p, centres, width, normalized))
-
-    def feat(x):  # [m, D] -> [m, f]: one loop body over chunks of x padded to a multiple of chunk
-        m = x.shape[0]
-        if m <= chunk:
-            return one(x)
-        xp = jnp.pad(x, ((0, -m % chunk), (0, 0))).reshape(-1, chunk, x.shape[1])
-        return jax.lax.map(one, xp).reshape(-1, centres.shape[0] + (not normalized))[:m]
+    def feat(x):
+        return chunked_features(x, centres, width, normalized, chunk)
 
     i, j = edges[:, 0], edges[:, 1]
     Delta = X[j] - X[i]
     Phi = feat(0.5 * (X[i] + X[j]))
     dPhi = feat(X[i]) - feat(X[j])
-    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), one(centres)
+    return Delta, Phi, dPhi, jnp.mean(jnp.sum(Delta**2, axis=1)), feat(centres)
+
+
+def chunked_features(x, centres, width, normalized: bool = True, chunk: int = 4096):
+    """[m, f] RBF features (`rbf_features`) of the points x [m, D], `chunk` points at a time: one
+    vectorised call for at most one chunk, else one `lax.map` loop over x padded to whole chunks."""
+    one = jax.vmap(lambda p: rbf_features(p, centres, width, normalized))
+    m = x.shape[0]
+    if m <= chunk:
+        return one(x)
+    xp = jnp.pad(x, ((0, -m % chunk), (0, 0))).reshape(-1, chunk, x.shape[1])
+    return jax.lax.map(one, xp).reshape(-1, centres.shape[0] + (not normalized))[:m]
 
 
 edge_terms_jit = jit(edge_terms, static_argnums=(4, 5))
