@@ -26,7 +26,8 @@ def main(argv=None):
     ap.add_argument("--check-n", type=int, default=0,
                     help="also build the graph at this n with the k-d tree and check it is the same")
     ap.add_argument("--inits", default="projected,chart",
-                    help="FitOptions.init values: the first is timed cold and warm, the others warm")
+                    help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION (e.g. projected:0, the "
+                         "fit without the vortex rule): the first is timed cold and warm, the others warm")
     a = ap.parse_args(argv)
     import skillgeo as sg
     from skillgeo.manifold.chart import isomap_chart
@@ -67,13 +68,13 @@ def main(argv=None):
         isomap_chart(X, E, 6, np.random.default_rng(0))
         row["chart_s"] = time.perf_counter() - t  # the chart start's Isomap, on the host
         inits = a.inits.split(",")
-        runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init}_s", 1, init)
+        runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init.replace(':', '_')}_s", 1, init)
                                                    for k, init in enumerate(inits)]
         for name, key, init in runs:  # the first init is the default; the others, ratios in this run
             with CompileMeter() as cm:
                 t = time.perf_counter()
                 m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False,
-                           options=sg.FitOptions(init=init))
+                           options=_options(sg, init))
                 jax.block_until_ready(m.theta)
                 row[name] = time.perf_counter() - t
             row[name.replace("_s", "") + "_compile"] = cm.as_dict()
@@ -88,6 +89,12 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
         out.write_text(json.dumps(R, indent=1))
     return R
+
+
+def _options(sg, spec: str):
+    """FitOptions of an --inits entry INIT[:MIN_FRAME_CONDITION]."""
+    init, _, tau = spec.partition(":")
+    return sg.FitOptions(init=init) if not tau else sg.FitOptions(init=init, min_frame_condition=float(tau))
 
 
 if __name__ == "__main__":
