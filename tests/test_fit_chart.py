@@ -197,6 +197,15 @@ def test_a_restart_without_a_vortex_beats_a_lower_objective_with_one():
     assert _kept(m0) == int(np.argmin(obj))
 
 
+def test_a_chart_restart_below_the_threshold_is_not_kept():
+    """No restart, the chart's included (0.63 here), reaches a threshold of 0.99: the chart restart runs
+    and is dropped, and the fit is the fit without the rule, bit for bit."""
+    m, _ = _cylinder_fit(sg.FitOptions(min_frame_condition=0.99))
+    m0, _ = _cylinder_fit(sg.FitOptions(min_frame_condition=0.0))
+    np.testing.assert_array_equal(np.asarray(m.theta), np.asarray(m0.theta))
+    np.testing.assert_array_equal(np.asarray(m.diagnostics.restart_errors), np.asarray(m0.diagnostics.restart_errors))
+
+
 def test_restart_frame_conditions_are_numpys_singular_value_ratios():
     from skillgeo.manifold.alternation import restart_frame_conditions
 

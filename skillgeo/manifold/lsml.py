@@ -378,9 +378,12 @@ def fit(
                 theta_c = theta_c if W is None else jnp.einsum("jk,rkDd->rjDd", W[1], theta_c)
             st_c = als_restarts(theta_c, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol,
                                 options.tol_tangent, options.max_iter, options.stop, chunk, heldout)
-            st = jax.tree.map(lambda a, b: a.at[0].set(b[0]), st, st_c)
-            fc = fc.at[0].set(frame_conditions(st_c)[0])
-            finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
+            fc_c = frame_conditions(st_c)[0]
+            if bool(fc_c >= tau) and bool(jnp.all(jnp.isfinite(st_c.theta)) & jnp.isfinite(st_c.loss[0])):
+                # kept in restart 0's place only without a vortex itself (else the fit is as without the rule)
+                st = jax.tree.map(lambda a, b: a.at[0].set(b[0]), st, st_c)
+                fc = fc.at[0].set(fc_c)
+                finite = finite.at[0].set(True)
     rank = st.heldout if held is not None else st.loss  # the held-out rule keeps the best held-out restart
     if not bool(jnp.any(finite & jnp.isfinite(rank))):
         rank = st.loss

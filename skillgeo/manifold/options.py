@@ -40,9 +40,9 @@ class FitOptions:
     init: "projected" (default): every restart from a random global frame projected on the
       centres' local PCA planes, and where every one of them ends with a vortex (see
       min_frame_condition) restart 0 runs again from the Jacobian frames of an Isomap chart of the
-      graph (`skillgeo.manifold.chart`; 32 Dijkstra runs); "chart": restart 0 from the chart
-      frames whatever the others do; "synchronized": restart 0 from the synchronized local PCA
-      frames (`skillgeo.manifold.synchronize`).  Measured (float64, largest held-out tangent error
+      graph (`skillgeo.manifold.chart`; 32 Dijkstra runs), kept in its place if it has none itself;
+      "chart": restart 0 from the chart frames whatever the others do; "synchronized": restart 0
+      from the synchronized local PCA frames (`skillgeo.manifold.synchronize`).  Measured (float64, largest held-out tangent error
       >= 1 sample spacing inside, 3000 points, `tests/test_fit_chart.py`), chart / projected only /
       synchronized: torus patch (800 samples, 40 RBFs) 2.7 / 87.5 / 87.5 deg, cylinder wrapped 3/4
       of a turn (600, 20 RBFs) 0.8 / 21.3 / 41.1, swiss roll (1000, 40) 1.2 / 34.8 / 48.7; on all
@@ -56,7 +56,10 @@ class FitOptions:
       `FitDiagnostics.restart_frame_condition`) below it, are kept only when no restart stays above
       it; 0 switches the rule and the chart restart of init "projected" off (the fit before them).
       Measured: restarts with an interior tangent defect on the three manifolds above, and the chart
-      restarts of the Nao swings, 0.001-0.020; the kept restarts of nao_walk's four skills >= 0.049.
+      restarts of the Nao swings, 0.001-0.020; the kept restarts of nao_walk's four skills >= 0.049;
+      bench_fit_gpu's poorly fitted sines manifold (n = 100,000, D = 30, d = 6, residual 0.32), 0.025-0.055
+      (3 of 8 restarts above it with one key, all 8 with another): near the threshold, where it costs
+      at most one more restart and the chart (13 s at that n on an H200's host).
     """
 
     lam_eps: float = 1e-3
