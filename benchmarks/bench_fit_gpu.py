@@ -26,8 +26,10 @@ def main(argv=None):
     ap.add_argument("--check-n", type=int, default=0,
                     help="also build the graph at this n with the k-d tree and check it is the same")
     ap.add_argument("--inits", default="projected,chart",
-                    help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION (e.g. projected:0, the "
-                         "fit without the vortex rule): the first is timed cold and warm, the others warm")
+                    help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION:CHUNK (e.g. "
+                         "projected:0, the fit without the vortex rule; projected::65536, edge chunks of 65536): "
+                         "the first is timed cold and warm, the others warm")
+    ap.add_argument("--skip-chart", action="store_true", help="do not time the chart's Isomap apart")
     a = ap.parse_args(argv)
     import skillgeo as sg
     from skillgeo.manifold.chart import isomap_chart
@@ -64,9 +66,10 @@ def main(argv=None):
         out.write_text(json.dumps(R, indent=1))
         if a.graph_only:
             continue
-        t = time.perf_counter()
-        isomap_chart(X, E, 6, np.random.default_rng(0))
-        row["chart_s"] = time.perf_counter() - t  # the chart start's Isomap, on the host
+        if not a.skip_chart:
+            t = time.perf_counter()
+            isomap_chart(X, E, 6, np.random.default_rng(0))
+            row["chart_s"] = time.perf_counter() - t  # the chart start's Isomap, on the host
         inits = a.inits.split(",")
         runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init.replace(':', '_')}_s", 1, init)
                                                    for k, init in enumerate(inits)]
@@ -92,9 +95,14 @@ def main(argv=None):
 
 
 def _options(sg, spec: str):
-    """FitOptions of an --inits entry INIT[:MIN_FRAME_CONDITION]."""
-    init, _, tau = spec.partition(":")
-    return sg.FitOptions(init=init) if not tau else sg.FitOptions(init=init, min_frame_condition=float(tau))
+    """FitOptions of an --inits entry INIT[:MIN_FRAME_CONDITION[:CHUNK]] (empty parts: the defaults)."""
+    init, tau, chunk = (spec.split(":") + ["", ""])[:3]
+    kw = dict(init=init)
+    if tau:
+        kw["min_frame_condition"] = float(tau)
+    if chunk:
+        kw["chunk"] = int(chunk)
+    return sg.FitOptions(**kw)
 
 
 if __name__ == "__main__":
