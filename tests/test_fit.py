@@ -268,6 +268,7 @@ def test_save_load_roundtrip(tmp_path, cap_model):
     assert m3.diagnostics.frame_condition.shape == cap_model.theta.shape[:1]
     assert np.all(np.isnan(np.asarray(m3.diagnostics.restart_frame_condition)))
     assert m3.diagnostics.restart_frame_condition.shape == cap_model.diagnostics.restart_errors.shape
+    assert m3.diagnostics.kept_restart == -1 and 0 <= m2.diagnostics.kept_restart < len(m2.diagnostics.restart_errors)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
     with pytest.raises(ValueError, match="not a readable"):

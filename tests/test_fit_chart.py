@@ -134,17 +134,20 @@ def test_chart_start_has_no_interior_tangent_defect(name):
     assert np.argmin(np.asarray(m.diagnostics.restart_errors)) == 0
 
 
-def test_float32_fit_of_the_cylinder_matches_the_bar():
-    """float32 (what users run by default), the same samples as the float64 case above."""
+@pytest.mark.parametrize("options", [CHART, sg.FitOptions()], ids=["chart", "default"])
+def test_float32_fit_of_the_cylinder_matches_the_bar(options):
+    """float32 (what users run by default), the same samples as the float64 case above; the default
+    options find every projected restart's vortex in float32 too and keep the chart restart."""
     M = Cylinder(0.75)
     X, _ = M.sample(np.random.default_rng(0), 600)
     Xh, Uh = M.sample(np.random.default_rng(5), 3000, margin=_spacing(X))
     with jax.enable_x64(False):
-        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=20, key=jax.random.key(0), options=CHART)
+        m = sg.fit(X, sg.neighborhood_graph(X), dim=2, n_rbf=20, key=jax.random.key(0), options=options)
         assert m.theta.dtype == jnp.float32
         Q = np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, jnp.asarray(Xh, jnp.float32)), np.float64)
     Q, _ = np.linalg.qr(Q)
     assert _principal_angles_deg(Q, M.tangent(Uh)).max() <= 5.0
+    assert _kept(m) == 0 and np.asarray(m.diagnostics.restart_frame_condition)[0] >= options.min_frame_condition
 
 
 def _cylinder_fit(options, x64=True):
@@ -158,8 +161,7 @@ def _cylinder_fit(options, x64=True):
 
 
 def _kept(m):
-    d = m.diagnostics
-    return int(np.argmin(np.abs(np.asarray(d.restart_errors) - float(d.objective_history[int(d.n_iter) - 1]))))
+    return m.diagnostics.kept_restart
 
 
 def test_projected_frames_alone_leave_a_defect_here_and_say_so():

@@ -49,6 +49,8 @@ def test_learn_plan_check_small(skill, capsys):
     assert rep["dim"] == 3 and rep["heldout_residual"] < 1e-3
     assert 0 <= rep["centre_residual_median"] <= rep["centre_residual_max"] and rep["weakest_centre"] >= 0
     assert 0 < rep["frame_condition_min"] <= rep["frame_condition_median"] <= 1 and rep["weakest_frame_centre"] >= 0
+    fcs, kept = rep["restart_frame_conditions"], rep["kept_restart"]
+    assert len(fcs) >= 1 and 0 <= kept < len(fcs) and fcs[kept] >= rep["min_frame_condition"] > 0
     rc, _, err = run(capsys, "plan", d / "model.npz", "--robot", MJCF_PATH, "--start", "demo:0", "--goal",
                      ",".join(map(str, VIA)), "--n-points", 20, "-o", d / "free.csv")
     assert rc == 0, err

@@ -15,6 +15,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from skillgeo.manifold.features import rbf_features
 
@@ -85,6 +86,15 @@ class FitDiagnostics:
     heldout_history: jax.Array
     frame_condition: jax.Array
     restart_frame_condition: jax.Array
+
+    @property
+    def kept_restart(self) -> int:
+        """The index of the restart the fit kept: the one whose final objective is the kept history's
+        last (-1 in a model loaded from a file written before the history was recorded)."""
+        last = np.asarray(self.objective_history)[int(self.n_iter) - 1]
+        if not np.isfinite(last):
+            return -1
+        return int(np.argmin(np.abs(np.asarray(self.restart_errors) - last)))
 
 
 @partial(

@@ -107,6 +107,11 @@ def learn_main(args: argparse.Namespace) -> int:
     print(f"  per-centre frame condition (sigma_min/sigma_max of H; near 0: a degenerate frame): median "
           f"{rep['frame_condition_median']:.3g}, weakest centre #{rep['weakest_frame_centre']} "
           f"{rep['frame_condition_min']:.3g}")
+    fcs = rep.get("restart_frame_conditions") or []
+    if fcs and rep.get("kept_restart", -1) >= 0:
+        tau = rep["min_frame_condition"]
+        print(f"  restarts without a vortex (frame condition >= {tau:g}): {sum(f >= tau for f in fcs)} of {len(fcs)}; "
+              f"kept #{rep['kept_restart']} ({fcs[rep['kept_restart']]:.3g})")
     if rep.get("dim_cv"):
         print(f"  dimension: {rep['dim_cv']['rule']} over {rep['dim_cv']['dims']}: "
               + ", ".join(f"{e:.2g}" for e in rep["dim_cv"]["heldout_error"]))

@@ -25,6 +25,7 @@ import numpy as np
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import anchor_field, anchor_residual, default_manifold_tol
 from skillgeo.manifold.graph import neighborhood_graph
+from skillgeo.manifold.options import FitOptions
 from skillgeo.manifold.lsml import fit
 from skillgeo.manifold.model import TangentModel
 from skillgeo.manifold.select import Setting, cross_validate, cv_dimension, heldout_residual, temporal_edges, trajectory_folds
@@ -70,7 +71,9 @@ class LearnReport:
     graph_edges, centre_residual_max / centre_residual_median (`FitDiagnostics.centre_residuals` of the
     final fit: where the model is weak) and weakest_centre (that centre's index), frame_condition_min /
     frame_condition_median (`FitDiagnostics.frame_condition`: where the learnt frame degenerates, which
-    residuals can miss) and weakest_frame_centre."""
+    residuals can miss) and weakest_frame_centre, restart_frame_conditions (per restart, its smallest
+    frame condition: below min_frame_condition it has a vortex, `FitOptions.min_frame_condition`) and
+    kept_restart."""
 
     dim: int
     n_rbf: int
@@ -90,6 +93,9 @@ class LearnReport:
     frame_condition_min: float = float("nan")
     frame_condition_median: float = float("nan")
     weakest_frame_centre: int = -1
+    restart_frame_conditions: list = dataclasses.field(default_factory=list)
+    min_frame_condition: float = float("nan")
+    kept_restart: int = -1
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -182,5 +188,7 @@ def learn(qpos, traj, task_fn: Callable, options: LearnOptions = LearnOptions(),
     cr, fc = np.asarray(model.diagnostics.centre_residuals), np.asarray(model.diagnostics.frame_condition)
     report = LearnReport(dim, n_rbf, dim_cv, n_rbf_cv, held, train, off_max, off_med, tol, N, n_traj, int(len(graph)),
                          float(cr.max()), float(np.median(cr)), int(np.argmax(cr)),
-                         float(fc.min()), float(np.median(fc)), int(np.argmin(fc)))
+                         float(fc.min()), float(np.median(fc)), int(np.argmin(fc)),
+                         np.asarray(model.diagnostics.restart_frame_condition).tolist(),
+                         FitOptions().min_frame_condition, model.diagnostics.kept_restart)
     return model, report
