@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from skillgeo.manifold.model import orthonormal_basis
+from skillgeo.manifold.model import frames_condition, orthonormal_basis
 
 __all__ = [
     "ALSState",
@@ -209,13 +209,11 @@ def restart_frame_conditions(theta: jax.Array, Phi: jax.Array, valid: jax.Array,
     """[R] per restart, the smallest frame condition sigma_min / sigma_max of H(x) = sum_k phi_k(x)
     Theta_k over the points whose features are the rows of Phi [m, f] (m a multiple of chunk; valid
     [m] bool: the rows that count), for theta [R, f, D, d] in the same coordinates as Phi
-    (`skillgeo.manifold.model.frame_condition` for R models at once; `FitOptions.min_frame_condition`).
-    From the eigenvalues of the d x d Gram matrices H^T H, `chunk` points at a time: no [R, m, D, d]."""
+    (`skillgeo.manifold.model.frames_condition` for R models at once; `FitOptions.min_frame_condition`),
+    `chunk` points at a time: no [R, m, D, d]."""
     def one(args):
         phi, ok = args
-        H = jnp.einsum("cf,rfDd->rcDd", phi, theta, precision=jax.lax.Precision.HIGHEST)
-        ev = jnp.linalg.eigvalsh(jnp.einsum("rcDa,rcDb->rcab", H, H, precision=jax.lax.Precision.HIGHEST))
-        fc = jnp.sqrt(jnp.maximum(ev[..., 0], 0.0) / jnp.maximum(ev[..., -1], jnp.finfo(ev.dtype).tiny))
+        fc = frames_condition(jnp.einsum("cf,rfDd->rcDd", phi, theta, precision=jax.lax.Precision.HIGHEST))
         return jnp.min(jnp.where(ok[None], fc, jnp.inf), axis=1)
 
     m = Phi.shape[0]

@@ -28,6 +28,7 @@ __all__ = [
     "projector",
     "features",
     "frame_condition",
+    "frames_condition",
     "centre_frame_conditions",
 ]
 
@@ -222,9 +223,14 @@ def frame_condition(model: TangentModel, x: jax.Array) -> jax.Array:
     d x d Gram matrix H^T H: 1 for orthogonal columns of equal length, -> 0 where the learnt frame
     degenerates (its columns turn parallel, or one vanishes) and the tangent plane there is
     ill-determined whatever the fit residual says.  A kernel (jit/vmap-able)."""
-    H = tangent(model, x)
-    ev = jnp.linalg.eigvalsh(jnp.matmul(H.T, H, precision=_HIGHEST))
-    return jnp.sqrt(jnp.maximum(ev[0], 0.0) / jnp.maximum(ev[-1], jnp.finfo(ev.dtype).tiny))
+    return frames_condition(tangent(model, x))
+
+
+def frames_condition(H: jax.Array) -> jax.Array:
+    """[...] sigma_min / sigma_max of frames H [..., D, d] (`frame_condition`), from the eigenvalues
+    of their d x d Gram matrices."""
+    ev = jnp.linalg.eigvalsh(jnp.einsum("...Da,...Db->...ab", H, H, precision=_HIGHEST))
+    return jnp.sqrt(jnp.maximum(ev[..., 0], 0.0) / jnp.maximum(ev[..., -1], jnp.finfo(ev.dtype).tiny))
 
 
 def centre_frame_conditions(model: TangentModel, X: jax.Array | None = None,
