@@ -1,4 +1,5 @@
-"""Chart frames: the vortex-free initialisation of `fit`, `FitOptions(init="chart")` (opt-in).
+"""Chart frames: the vortex-free restart of `fit`: run where every projected restart has a vortex
+(the default, `FitOptions.min_frame_condition`), or always with `FitOptions(init="chart")`.
 
 Why.  A tangent model H(x) = sum_k phi_k(x) Theta_k is a field of d-frames, and a field of frames
 can carry a *vortex*: a point around which the frames turn by a full circle, where their blend is
@@ -30,8 +31,9 @@ spacing inside; `tests/test_fit_chart.py`), chart against projected and synchron
 torus patch of the anchored-geodesic tests (800 samples, 40 RBFs) 2.7 against 87.5 and 87.5 deg,
 the cylinder wrapped 3/4 of a turn (600, 20 RBFs) 0.8 against 21.3 and 41.1, the swiss roll
 (1000, 40) 1.2 against 34.8 and 48.7; the chart restart has the lowest objective of its fit on
-each.  Not the default: on the default nao_walk run (25 demonstrations per leg in 11-D) the chart
-start's skill models certified 7 of 16 random steps against 14 with projected frames.  Cost at
+each.  Not the first start: on the Nao swing skills (25 demonstrations per leg in 11-D) the chart
+restart itself has a vortex (frame condition 0.010 and 0.006, projected restarts >= 0.37), and kept
+there for its lower objective it certified 7 of 16 random nao_walk steps against 14.  Cost at
 n = 100,000 (4.88 M edges, D = 30, one H100 host): the Isomap 15.6 s, the whole fit 107.2 s
 against 94.4 s (`benchmarks/results/fit_gpu_h100_100000_chart.json`).
 """

@@ -29,9 +29,8 @@ with one (its `frame_condition` falls under `FitOptions.min_frame_condition` at 
 0 runs again from the Jacobian frames of an Isomap chart (`skillgeo.manifold.chart`), which have
 none; `FitOptions(init="chart")` always starts restart 0 there, "synchronized" from frames
 synchronized between the centres (`skillgeo.manifold.synchronize`).
-Restarts run in parallel (`als_restarts`) and the one with the
-lowest final L among those without a vortex is kept; each stops when the relative improvement of L falls under
-`tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
+Restarts run in parallel (`als_restarts`) and the one with the lowest final L among those
+without a vortex is kept; each stops when the relative improvement of L falls under `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
 planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
 edges of held-out samples, which the fit does not see, stops improving,
 `skillgeo.manifold.heldout`).  All restarts run together with the edge sums streamed in chunks
@@ -154,6 +153,7 @@ chunked_features_jit = jit(chunked_features, static_argnums=(3, 4))
 
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
 als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
+
 
 def _restart(st: ALSState, best, T):
     """(theta [f, D, d] back in the original coordinates, eps, err history, objective history,
