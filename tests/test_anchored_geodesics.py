@@ -4,10 +4,11 @@ References nobody here wrote: a cylinder wrapped 3/4 turn (unrolled distances), 
 R^12 (product-metric distances), a torus patch (scipy L-BFGS energy minimisation in its own
 coordinates), each in float64.  For every manifold: length error median <= 1%, no result claiming
 success that is > 0.02 off the true surface or > 3% from the true length (no silent failures), and
-every successful path within 0.01 of the surface where the data covers the true geodesic.  Some true
-geodesics of the torus patch leave it (the inner rim is cheaper to travel: theta down to -1.9 against the
+every successful path within 0.01 of the surface where the data covers the true geodesic (at least 25
+pairs each).  Some true geodesics of the torus patch leave it (the inner rim is cheaper to travel: theta down to -1.9 against the
 patch's -pi/2); a learnt path between those endpoints extrapolates the model beyond the data (up to
-0.014 off the surface when written), so for those only the no-silent-failure bar holds."""
+0.014 off the surface when written), so for those only the no-silent-failure bar holds, and pairs are
+drawn until 25 true geodesics lie inside."""
 
 from __future__ import annotations
 
@@ -38,9 +39,16 @@ def case(request):
     model = sg.fit(X, sg.neighborhood_graph(X), dim=M.d, n_rbf=n_rbf, key=jax.random.key(0))
     rng = np.random.default_rng(2)
     (A, UA), (B, UB) = M.sample(rng, 25), M.sample(rng, 25)
-    if hasattr(M, "geodesics"):  # the torus patch is not geodesically convex: some true geodesics leave it
+    if hasattr(M, "geodesics"):
+        # the torus patch is not geodesically convex: some true geodesics leave it.  More pairs are drawn
+        # (8 at a time) until 25 true geodesics lie inside the data, so every bar holds on 25 covered pairs
         true, U = M.geodesics(UA, UB)
         covered = M.inside(U, tol=1e-9).all(axis=1)
+        while covered.sum() < 25:
+            (a, ua), (b, ub) = M.sample(rng, 8), M.sample(rng, 8)
+            t, u = M.geodesics(ua, ub)
+            A, B, true = np.concatenate([A, a]), np.concatenate([B, b]), np.concatenate([true, t])
+            covered = np.concatenate([covered, M.inside(u, tol=1e-9).all(axis=1)])
     else:  # the cylinder's and the 4-torus's patches are convex in their flat coordinates
         true, covered = M.geodesic_length(UA, UB), np.ones(len(A), bool)
     return request.param, M, model, A, B, true, min_success, covered
@@ -55,7 +63,7 @@ def test_no_silent_failures_and_accurate_successes(case):
     off = M.distance_to_surface(np.asarray(g.path)).max(axis=1)
     print(f"{name}: statuses {np.bincount(st, minlength=len(Status)).tolist()} |rel| median {np.median(rel):.2e} "
           f"max {rel.max():.2e}; off max {off.max():.3f}; true geodesic inside the data {covered.sum()} of {len(covered)}")
-    assert covered.mean() >= 0.7  # the torus: 19 of 25 when written
+    assert covered.sum() >= 25 and covered.mean() >= 0.7  # the torus: 19 of the first 25 when written
     np.testing.assert_array_equal(np.asarray(g.converged), ok)
     assert not np.any(ok & ((off > 0.02) | (rel > 0.03))), "a result claims success it does not have"
     assert np.all(rel[ok] <= 0.03) and np.all(off[ok & covered] <= 0.01)

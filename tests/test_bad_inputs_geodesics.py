@@ -106,7 +106,8 @@ def test_geodesic_settings_are_validated(cap_model, ends, kw, name):
 
 @pytest.mark.parametrize("kw,name", [
     (dict(gamma=0.0), "gamma"), (dict(tol=0.0), "tol"), (dict(max_iter=-3), "max_iter"),
-    (dict(clearance=float("inf")), "clearance"), (dict(skin=-0.1), "skin"),
+    (dict(clearance=float("inf")), "clearance"), (dict(skin=-0.1), "skin"), (dict(polish_iter=-1), "polish_iter"),
+    (dict(polish_iter=1.5), "polish_iter"),
 ])
 def test_constrained_settings_are_validated(cap_model, ends, kw, name):
     a, b = ends

@@ -32,8 +32,9 @@ Measured on the arm experiment (20 random cases): Algorithm 1 alone cleared 17/2
 iteration cap, with the detour start and the safeguard 20/20 in ~25 iterations.  The thin skin lets
 the path come to rest just outside the required clearance, so the stopping rule "no obstacle point
 within the clearance and the path moved less than tol" can be met.  Obstacles come with a validity
-mask so that batches with different obstacle counts share one compile.  A batch runs every phase
-under `staged_while`, each start phase stepping only its own paths.
+mask so that batches with different obstacle counts share one compile.  A batch runs every phase in
+the backend's batch mode (`driver.batch_mode`: `staged_while` on a GPU, each path's loops in turn on a
+CPU), each start phase stepping only its own paths.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from skillgeo.geodesics.algorithm1 import (
     Algorithm1, Algorithm1State, ConstrainedResult, PathConstraints, clearance, clearance_of,
 )
 from skillgeo.geodesics.detour import detour_path, segment_clearances
-from skillgeo.geodesics.driver import solve
+from skillgeo.geodesics.driver import batch_mode, solve
 from skillgeo.geodesics.initial import INITS
 from skillgeo.geodesics.inputs import (
     check_choice, check_count, check_endpoints, check_number, check_real, concrete_or_traced, guard_reverse_mode, in_dtype,
@@ -171,18 +172,19 @@ def clearance_rows(q: jax.Array, data) -> jax.Array:
 
 
 def kkt_polish(method: ConstrainedGeodesic, model: TangentModel, s: Algorithm1State, c: PathConstraints, *,
-               batched: bool = False, sizes=None) -> Algorithm1State:
+               batched: bool = False, sizes=None, mode: str | None = None) -> Algorithm1State:
     """Phase 4: Algorithm 1's rest points balance springs, repulsion and smoothing, not length (on bench_core's
     128 pairs the 72 detours rest at `kkt_optimality` 0.01-0.25, median 0.11), so a path that Algorithm 1 moved
     and left at rest gets up to `polish_iter` iterations of `ConstrainedGeodesic.kkt_polisher`.  Its path replaces
     Algorithm 1's when it is finite, keeps the segment clearance, is not longer and lies within manifold_tol of the
     data (off_manifold); the iterations add up.
-    `Algorithm1.finish` then certifies whichever path it is.  batched: s and c carry a leading axis [B]."""
+    `Algorithm1.finish` then certifies whichever path it is.  batched: s and c carry a leading axis [B], stepped
+    in `driver.batch_mode(mode)` (stage capacities `sizes` when staged)."""
     ts = method.kkt_polisher()
     data = (c.obstacles, c.mask, c.clear_r)
     go = s.converged & (s.it > 0)
     if batched:
-        t = solve(ts, model, s.path, data, mode="staged", active=go, sizes=sizes)
+        t = solve(ts, model, s.path, data, mode=batch_mode(mode), active=go, sizes=sizes)
     else:
         t = jax.lax.cond(go, lambda: solve(ts, model, s.path, data), lambda: ts.init(model, s.path, data))
     cl = (jax.vmap(clearance_of) if batched else clearance_of)(t.path, c)
@@ -250,18 +252,21 @@ def constrained_path(model: TangentModel, q_start, q_end, obstacles, mask, metho
 
 
 def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, method: ConstrainedGeodesic = ConstrainedGeodesic(),
-                      *, differentiable: bool = False, sizes=None) -> ConstrainedResult:
+                      *, differentiable: bool = False, sizes=None, mode: str | None = None) -> ConstrainedResult:
     """A batch ([B, D] endpoints, [B, m, D] obstacles, [B, m] mask; un-jitted kernel): the same
-    iterations as `constrained_path` per path, with every phase under `staged_while` (a batch pays
-    about the mean trip count of each phase, not its slowest path's) and each start phase stepping
-    only the paths that use it.  Differentiable: plain vmap."""
+    iterations as `constrained_path` per path, every phase in `driver.batch_mode(mode)`: "staged" (the
+    GPU's; `staged_while` with stage capacities `sizes`: a batch pays about the mean trip count of each
+    phase, not its slowest path's) or "map" (the CPU's: each path's loops in turn, no masked steps;
+    bench_core's batch of 64, float32, 2 cores: 1.53 -> 0.58 s, the same statuses and iterations), each
+    start phase stepping only the paths that use it.  Differentiable: plain vmap."""
     method = method.anchored(model)
     if differentiable:
         fn = partial(constrained_path, method=method, differentiable=True)
         return jax.vmap(fn, in_axes=(None, 0, 0, 0, 0))(model, q_start, q_end, obstacles, mask)
     n = method.n_points
+    mode = batch_mode(mode)
     geo = geodesic_paths(model, q_start, q_end, method.coarse(), n_points=n, init=method.init, sizes=sizes,
-                         second_start=False)
+                         second_start=False, mode=mode)
     c = jax.vmap(path_constraints, in_axes=(None, None, 0, 0, 0, 0, 0))(method, model, geo.length, q_start, q_end,
                                                                         obstacles, mask)
     use_detour = jnp.zeros(q_start.shape[:1], bool)
@@ -269,13 +274,13 @@ def constrained_paths(model: TangentModel, q_start, q_end, obstacles, mask, meth
         need = (jax.vmap(clearance_of)(geo.path, c) < c.r_inf) & ~c.infeasible & ~c.outside
         detour, found = jax.vmap(_detour, in_axes=(None, 0, 0, 0, None))(model, q_start, q_end, c, n)
         use_detour = need & found
-        tight = solve(method.tighten(), model, detour, c, mode="staged", active=use_detour, sizes=sizes).path
-    polished = solve(method.polish(), model, geo.path, c, mode="staged", active=~use_detour, sizes=sizes).path
+        tight = solve(method.tighten(), model, detour, c, mode=mode, active=use_detour, sizes=sizes).path
+    polished = solve(method.polish(), model, geo.path, c, mode=mode, active=~use_detour, sizes=sizes).path
     path0 = jnp.where(use_detour[:, None, None], tight, polished) if method.detour else polished
     c = c._replace(detour=use_detour)
-    s = solve(method.algorithm1, model, path0, c, mode="staged", sizes=sizes)
+    s = solve(method.algorithm1, model, path0, c, mode=mode, sizes=sizes)
     if method.polish_iter > 0:
-        s = kkt_polish(method, model, s, c, batched=True, sizes=sizes)
+        s = kkt_polish(method, model, s, c, batched=True, sizes=sizes, mode=mode)
     return jax.vmap(method.algorithm1.finish, in_axes=(None, 0, 0))(model, s, c)
 
 
@@ -306,6 +311,7 @@ def constrained_geodesic(
     n_points: int = 32,
     init: str = "graph",
     geodesic_max_iter: int = 300,
+    polish_iter: int = POLISH_ITER,
     differentiable: bool = False,
 ) -> ConstrainedResult:
     """Geodesic on the learnt manifold that keeps away from obstacle points (Algorithm 1).
@@ -326,6 +332,10 @@ def constrained_geodesic(
       max_iter, tol: stop when no obstacle point is within the clearance and the
         largest point move <= tol * ell, or at max_iter.
       n_points, init, geodesic_max_iter: the unconstrained start (`geodesic`).
+      polish_iter: iteration cap of the length polish after Algorithm 1 (`kkt_polish`); 0 skips it:
+        faster (bench_core's single pair on 2 CPU cores 21 -> 4 ms, its batch of 128 1.3 -> 0.6 s), and a
+        path is SUCCESS only where Algorithm 1's own rest point is first-order optimal (on those 128
+        pairs 35 SUCCESS against 87, the mean length 6% longer).
       differentiable: fixed-length scans so `jax.grad` flows through.
 
     Returns:
@@ -356,6 +366,7 @@ def constrained_geodesic(
     check_number(tol, "tol")
     check_number(skin, "skin", low_open=False)
     max_iter = check_count(max_iter, "max_iter")
+    polish_iter = check_count(polish_iter, "polish_iter", low=0)
     dt = model.theta.dtype
     cast = lambda v: np.asarray(v, dt) if isinstance(v, (int, float, np.number)) else jnp.asarray(v, dt)  # noqa: E731
     method = ConstrainedGeodesic(
@@ -363,7 +374,7 @@ def constrained_geodesic(
         algorithm1=Algorithm1(cast(gamma), cast(gamma_smooth), cast(eta_stick), cast(tol), max_iter,
                               bool(smoothing), bool(stick), bool(precondition)),
         clearance=cast(0.0 if clearance is None else clearance), skin=cast(skin),
-        detour=bool(detour), n_points=int(n_points), init=init,
+        detour=bool(detour), n_points=int(n_points), init=init, polish_iter=polish_iter,
     ).anchored(model, cached_anchor_field(model))
     out = _constrained_jit(model, qs, qe, in_dtype(obs, dt, raw=obstacles), mask, method, bool(differentiable))
     return guard_reverse_mode(out, model, q_start, q_end, obstacles, method, differentiable=bool(differentiable))

@@ -17,7 +17,13 @@ in one of three modes:
   once terminated, so reverse-mode differentiation works (``differentiable=True``);
 * ``"staged"``: a batch ([B, ...] y0 and consts), `staged_while`: the unfinished instances are
   handed on to smaller gathered batches, so a batch pays about its mean trip count, not its
-  slowest instance's.  Every instance takes exactly the steps of its own ``"while"`` loop.
+  slowest instance's.  Every instance takes exactly the steps of its own ``"while"`` loop;
+* ``"map"``: a batch, each instance its own ``"while"`` loop, one after the other (`lax.map`):
+  no masked steps at all, and a solver's inner loops (the SQP's QP) stop at the instance's own
+  trip count, not the batch's slowest.  On a CPU a vmapped step costs about the sum of its
+  lanes' (bench_core's constrained batch of 64, float32, per path and step: SQP 496 us vmapped
+  against 396 us mapped, Algorithm 1 96 / 87, stick/shorten 97 / 110), so the staged loop's
+  masked lanes are pure cost there (`BATCH_MODES`).
 
 `trip` packs k guarded steps into one while-loop trip (`STEPS_PER_TRIP`).
 """
@@ -30,9 +36,9 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
-           "MODES", "CHUNK", "chunk_size"]
+           "MODES", "CHUNK", "chunk_size", "backend", "batch_mode", "BATCH_MODES"]
 
-MODES = ("while", "scan", "staged")
+MODES = ("while", "scan", "staged", "map")
 
 
 class Solver(Protocol):
@@ -55,16 +61,20 @@ def solve(solver: Solver, model, y0, consts=None, *, mode: str = "while", sizes=
 
     Args:
       solver: a `Solver`.  model: the fitted model (or any pytree the solver reads; not batched).
-      y0: the solver's start (e.g. an initial path [n, D]); [B, ...] in mode "staged".
-      consts: per-instance constants (a pytree, [B, ...] leaves in mode "staged") or None.
-      mode: "while", "scan" (differentiable, `solver.max_iter` steps) or "staged" (a batch).
-      sizes: mode "staged" only (see `staged_while`).  active: [B] bool in mode "staged" (see
+      y0: the solver's start (e.g. an initial path [n, D]); [B, ...] in modes "staged" and "map".
+      consts: per-instance constants (a pytree, [B, ...] leaves in the batch modes) or None.
+      mode: "while", "scan" (differentiable, `solver.max_iter` steps), "staged" or "map" (a batch).
+      sizes: mode "staged" only (see `staged_while`).  active: [B] bool in the batch modes (see
         `staged_while`); [] bool in modes "while" and "scan": False stops the instance before its
         first step (under a user's vmap a lane that is not active costs no loop trips of its own).
       steps_per_trip: see `trip`.
     """
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
+    if mode == "map":
+        go = jnp.ones(jax.tree_util.tree_leaves(y0)[0].shape[:1], bool) if active is None else active
+        return jax.lax.map(lambda a: solve(solver, model, a[0], a[1], active=a[2], steps_per_trip=steps_per_trip),
+                           (y0, consts, go))
     if mode == "staged":
         state = jax.vmap(lambda y, c: solver.init(model, y, c))(y0, consts)
         return staged_while(lambda s, c=None: solver.step(model, s, c), lambda s, c=None: solver.terminate(model, s, c),
@@ -99,8 +109,22 @@ def iterate(step, done, state, max_iter: int, differentiable: bool, steps_per_tr
 STEPS_PER_TRIP = {"gpu": 1, "cpu": 1}
 
 
-def _backend() -> str:
+def backend() -> str:
+    """"cpu" or "gpu" (any accelerator): the key of the per-backend tables here."""
     return "cpu" if jax.default_backend() == "cpu" else "gpu"
+
+
+# the batch mode of the constrained pipeline per backend (`batch_mode`): on a GPU a vmapped step costs
+# about one lane's up to thousands of lanes, on a CPU the sum of its lanes' (module docstring)
+BATCH_MODES = {"cpu": "map", "gpu": "staged"}
+
+
+def batch_mode(mode: str | None = None) -> str:
+    """mode when given (checked), else `BATCH_MODES` for this backend."""
+    mode = BATCH_MODES[backend()] if mode is None else mode
+    if mode not in ("staged", "map"):
+        raise ValueError(f"mode: expected 'staged' or 'map' for a batch, got {mode!r}")
+    return mode
 
 
 def _where_done(fin, old, new):
@@ -113,7 +137,7 @@ def trip(step, done=None, k: int | None = None):
     """One while-loop trip of k steps (default `STEPS_PER_TRIP`), each a no-op once done(state)
     (the loop's own predicate), so the iterates are exactly those of one step per trip.
     done=None: step masks finished instances itself and is simply repeated."""
-    k = STEPS_PER_TRIP[_backend()] if k is None else int(k)
+    k = STEPS_PER_TRIP[backend()] if k is None else int(k)
     if k < 1:
         raise ValueError(f"k: expected at least one step per trip, got {k}")
     if k == 1:
@@ -137,7 +161,7 @@ STAGES = {"gpu": (8, 128), "cpu": (8, 8)}
 def stage_sizes(batch: int, shrink: int | None = None, smallest: int | None = None) -> tuple[int, ...]:
     """Static capacities of the stages of `staged_while` for a batch: batch, batch/shrink, ... >= smallest
     (defaults per backend: `STAGES`)."""
-    d_shrink, d_small = STAGES[_backend()]
+    d_shrink, d_small = STAGES[backend()]
     shrink, smallest = shrink or d_shrink, smallest or d_small
     sizes = [batch]
     while sizes[-1] // shrink >= smallest:
@@ -155,7 +179,7 @@ CHUNK = {"cpu": 4, "gpu": STAGES["gpu"][1]}
 
 def chunk_size(batch: int) -> int:
     """Static instances per chunk (`CHUNK`) for a batch of `batch`."""
-    return min(int(batch), CHUNK[_backend()])
+    return min(int(batch), CHUNK[backend()])
 
 
 def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None,

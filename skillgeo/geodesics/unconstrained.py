@@ -61,9 +61,11 @@ def geodesic_path(model: TangentModel, q_start: jax.Array, q_end: jax.Array, sol
 
 def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, solver: StickShorten = StickShorten(),
                    *, n_points: int = 32, init: str = "graph", walk_steps: int = 0, differentiable: bool = False,
-                   sizes=None, second_start: bool = False) -> GeodesicResult:
+                   sizes=None, second_start: bool = False, mode: str = "staged") -> GeodesicResult:
     """A batch of geodesics [B, D] -> [B, D] (un-jitted kernel): the per-path loop under
-    `staged_while` (stage capacities `sizes`, default per backend), or vmapped whole when
+    `staged_while` (stage capacities `sizes`, default per backend), or with mode "map" each path's loop
+    in turn (`driver.solve`; on bench_core's CPU batch of 64 within 5% of staged, whose vectorised steps
+    and short tail cost little, so staged stays the default on every backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`, the second start
     included: the paths that need it are gathered into chunks of `driver.CHUNK` paths (a while loop over
     the chunks: none when no path needs it), so the other paths pay nothing."""
@@ -74,7 +76,7 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
         return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
     start = jax.vmap(initial_path, in_axes=(None, 0, 0, None, None, None))
     path0 = start(model, q_start, q_end, n_points, init, walk_steps)
-    s = solve(solver, model, path0, mode="staged", sizes=sizes)
+    s = solve(solver, model, path0, mode=mode, sizes=sizes)
     first = jax.vmap(solver.finish, in_axes=(None, 0))(model, s)
     other = second_init(model, init)
     if not second_start or other is None:
@@ -90,7 +92,7 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
         valid = pos < n_need
         idx = order[jnp.minimum(pos, batch - 1)]
         path1 = start(model, q_start[idx], q_end[idx], n_points, other, walk_steps)
-        s1 = solve(solver, model, path1, mode="staged", active=valid, sizes=stage_sizes(cap))
+        s1 = solve(solver, model, path1, mode=mode, active=valid, sizes=stage_sizes(cap))
         second = jax.vmap(solver.finish, in_axes=(None, 0))(model, s1)
         new = choose(jax.tree_util.tree_map(lambda x: x[idx], res), second, valid)
         put = jnp.where(valid, idx, batch)  # out of range: dropped (the clamped repeats)
