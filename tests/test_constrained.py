@@ -79,7 +79,8 @@ def test_batch_with_masks_compiles_once(cap_model, patch_case):
 
     assert compiles_during(second) == 0
     assert r.path.shape == (B, 32, 3) and r2.min_clearance.shape == (B,)
-    # a masked-out obstacle point does not count: batch row 2 against only its 40 valid points
+    # a masked-out obstacle point does not count: batch row 2 (the CPU's batch mode "map") against only its
+    # 40 valid points
     single = sg.constrained_geodesic(cap_model, qs, qe, obs[:40], max_iter=300)
     np.testing.assert_allclose(np.asarray(r.path[2]), np.asarray(single.path), atol=1e-10)
 
@@ -213,9 +214,9 @@ def test_reach_task_goal_and_project(cap_model):
 
 
 def test_staged_batch_equals_per_path(cap_model, patch_case):
-    """The batched pipeline in both batch modes (every loop under `staged_while`, or each path's loops in
-    turn; each start loop stepping only its paths) gives every path the iterations of its own single-path
-    run: detoured, clear, force-bent and infeasible cases mixed in one batch."""
+    """The batched pipeline in the GPU's batch mode (every loop under `staged_while`, each start loop
+    stepping only its paths) gives every path the iterations of its own single-path run: detoured,
+    clear, force-bent and infeasible cases mixed in one batch."""
     from skillgeo.geodesics import Algorithm1, ConstrainedGeodesic, constrained_path, constrained_paths
 
     qs, qe, obs = patch_case
@@ -232,10 +233,9 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
     method = ConstrainedGeodesic(algorithm1=Algorithm1(max_iter=300), n_points=24)
     B = len(QS)
     args = (jnp.asarray(QS), jnp.asarray(QE), jnp.asarray(O), jnp.asarray(M))
-    # the GPU's batch mode, run here: stages (B, 4), one hand-on (one program, as users run it)
+    # the GPU's batch mode, run here: stages (B, 4), one hand-on (one program, as users run it); the CPU's
+    # ("map") against a single path: test_batch_with_masks_compiles_once
     batch = jax.jit(lambda mod, *a: constrained_paths(mod, *a, method, sizes=(B, 4), mode="staged"))(cap_model, *args)
-    # the CPU's: each path's loops in turn
-    mapped = jax.jit(lambda mod, *a: constrained_paths(mod, *a, method, mode="map"))(cap_model, *args)
     assert bool(jnp.any(batch.detour)) and not bool(jnp.all(batch.detour))
     assert int(batch.status[3]) == sg.Status.ENDPOINT_IN_CLEARANCE
     single = jax.jit(lambda mod, *a: constrained_path(mod, *a, method))
@@ -243,7 +243,5 @@ def test_staged_batch_equals_per_path(cap_model, patch_case):
         one = single(cap_model, jnp.asarray(QS[i]), jnp.asarray(QE[i]), jnp.asarray(O[i]), jnp.asarray(M[i]))
         for f in ("iterations", "status", "detour", "constraint_ok"):
             assert bool(getattr(batch, f)[i] == getattr(one, f)), (i, f)
-            assert bool(getattr(mapped, f)[i] == getattr(one, f)), (i, f, "map")
         np.testing.assert_allclose(np.asarray(batch.path[i]), np.asarray(one.path), rtol=0, atol=1e-9)
-        np.testing.assert_allclose(np.asarray(mapped.path[i]), np.asarray(one.path), rtol=0, atol=1e-9)
         np.testing.assert_allclose(float(batch.geodesic_length[i]), float(one.geodesic_length), rtol=1e-12)

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
-           "MODES", "CHUNK", "chunk_size", "backend", "batch_mode", "BATCH_MODES"]
+           "MODES", "CHUNK", "chunk_size", "backend", "batch_mode", "BATCH_MODES", "map_batch"]
 
 MODES = ("while", "scan", "staged", "map")
 
@@ -125,6 +125,16 @@ def batch_mode(mode: str | None = None) -> str:
     if mode not in ("staged", "map"):
         raise ValueError(f"mode: expected 'staged' or 'map' for a batch, got {mode!r}")
     return mode
+
+
+def map_batch(fn, *xs, mode: str | None = None):
+    """fn applied to every instance of xs (pytrees with [B, ...] leaves): `jax.vmap` where `batch_mode(mode)`
+    is "staged" (a GPU), one instance after another (`lax.map`) where it is "map" (a CPU: a vmapped
+    solver loop would step every lane, masked, until the slowest is done, and run its inner loops to
+    the slowest lane's trip count)."""
+    if batch_mode(mode) == "map":
+        return jax.lax.map(lambda a: fn(*a), xs)
+    return jax.vmap(fn)(*xs)
 
 
 def _where_done(fin, old, new):

@@ -37,6 +37,7 @@ import numpy as np
 
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import anchor_field, default_manifold_tol, off_manifold
+from skillgeo.geodesics.driver import map_batch
 from skillgeo.geodesics.multistart import DELIVERABLE, bent_starts, shortest_deliverable
 from skillgeo.geodesics.reaching import Reach, reach_pose
 from skillgeo.geodesics.stick_shorten import StickShorten
@@ -136,15 +137,21 @@ def equal_arc_length(path: np.ndarray, n: int, keep: np.ndarray) -> np.ndarray:
 def _refine(model, paths, data):
     """The constrained solve of every segment [S, n, D] from each of its starts (`bent_starts`):
     TaskPathResult leaves [S, C, ...]."""
-    starts = jax.vmap(bent_starts, in_axes=(None, 0))(model, paths)
+    starts = jax.vmap(bent_starts, in_axes=(None, 0))(model, paths)  # [S, C, n, D]
     solve_one = partial(task_space_path, solver=TaskSpaceConstrained(robot_constraints), data=data)
-    return jax.vmap(jax.vmap(lambda p: solve_one(model, p)))(starts)
+    out = map_batch(lambda p: solve_one(model, p), starts.reshape((-1,) + starts.shape[2:]))
+    return jax.tree.map(lambda x: x.reshape(starts.shape[:2] + x.shape[1:]), out)
 
 
 @jit
 def _refine_many(model, paths, data_b):
     """`_refine` of requests [B, S, n, D] with their own obstacles (data_b: `_BATCHED` fields [B, ...])."""
-    return jax.vmap(lambda p, d: _refine(model, p, d), in_axes=(0, _BATCHED))(paths, data_b)
+    per = [f for f, ax in zip(_BATCHED._fields, _BATCHED) if ax is not None]  # the per-request fields
+
+    def one(p, fields):
+        return _refine(model, p, data_b._replace(**dict(zip(per, fields))))
+
+    return map_batch(one, paths, tuple(getattr(data_b, f) for f in per))
 
 
 @jit

@@ -51,6 +51,7 @@ import numpy as np
 from skillgeo._jit import jit
 from skillgeo.geodesics.multistart import bent_starts, shortest_deliverable
 from skillgeo.geodesics.path import resample
+from skillgeo.geodesics.driver import map_batch
 from skillgeo.geodesics.task_space import TaskSpaceConstrained, task_space_path
 from skillgeo.robots.generic.distances import safe_norm
 from skillgeo.robots.nao import leg_geometry as lg
@@ -169,7 +170,7 @@ leg_constraint_right = partial(_leg_constraint, leg=1)
 
 @jit
 def _task_jit(model, paths, data, solver):
-    return jax.vmap(lambda p, d: task_space_path(model, p, solver, d))(paths, data)
+    return map_batch(lambda p, d: task_space_path(model, p, solver, d), paths, data)
 
 
 def avoid_task_space(model, leg: int, swing, obstacles: ObstacleSet, *, margin: float = 0.003,
