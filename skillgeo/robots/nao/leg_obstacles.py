@@ -49,9 +49,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
+from skillgeo.geodesics.driver import map_batch
 from skillgeo.geodesics.multistart import bent_starts, shortest_deliverable
 from skillgeo.geodesics.path import resample
-from skillgeo.geodesics.driver import map_batch
 from skillgeo.geodesics.task_space import TaskSpaceConstrained, task_space_path
 from skillgeo.robots.generic.distances import safe_norm
 from skillgeo.robots.nao import leg_geometry as lg
