@@ -222,6 +222,8 @@ def main(argv=None):
     ap.add_argument("--x64", action="store_true")
     ap.add_argument("--n-points", type=int, default=20)
     ap.add_argument("--single-reps", type=int, default=30, help="calls of the single-path latency (median)")
+    ap.add_argument("--polish-iter", type=int, default=None,
+                    help="constrained_geodesic's polish_iter (default: its own; 0: no length polish)")
     a = ap.parse_args(argv)
     if a.x64:
         jax.config.update("jax_enable_x64", True)
@@ -245,14 +247,16 @@ def main(argv=None):
                fit_residual=ft["residual"])
 
     np_ = a.n_points
+    con_kw = {} if a.polish_iter is None else {"polish_iter": a.polish_iter}
+    res["polish_iter"] = a.polish_iter
     g = measure(lambda: sg.geodesic(m, QA[1], QB[1], n_points=np_).path, reps=a.single_reps)
     res["geodesic_compile_s"], res["geodesic_single_s"] = g["first_call_s"], g["run_s"]
     res["geodesic_single_cpu_s"], res["geodesic_single_iterations"] = g["cpu_s"], int(
         sg.geodesic(m, QA[1], QB[1], n_points=np_).iterations)
-    c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).path, reps=a.single_reps)
+    c = measure(lambda: sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_, **con_kw).path, reps=a.single_reps)
     res["constrained_compile_s"], res["constrained_single_s"] = c["first_call_s"], c["run_s"]
     res["constrained_single_cpu_s"], res["constrained_single_iterations"] = c["cpu_s"], int(
-        sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_).iterations)
+        sg.constrained_geodesic(m, QA[1], QB[1], OBS[1], n_points=np_, **con_kw).iterations)
     res["single_reps"] = a.single_reps
 
     out = Path(a.out) if a.out else Path(__file__).parent / "results" / f"core_{dev.platform}.json"
@@ -277,7 +281,7 @@ def main(argv=None):
     res["throughput_paths_per_s"], res["iterations_max_median"] = thr, its
     res["fraction_converged"], res["status_counts"] = conv, counts
     calls = {"geodesic": lambda b: sg.geodesic(m, QA[:b], QB[:b], n_points=np_),
-             "constrained": lambda b: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_)}
+             "constrained": lambda b: sg.constrained_geodesic(m, QA[:b], QB[:b], OBS[:b], n_points=np_, **con_kw)}
     caps = {"geodesic": a.max_batch, "constrained": a.constrained_max_batch or a.max_batch}
     for k, call in calls.items():  # the whole geodesic sweep first: it carries the throughput target
         for b in [n for n in grid if n <= caps[k]]:
