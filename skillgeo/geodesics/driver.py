@@ -73,8 +73,8 @@ def solve(solver: Solver, model, y0, consts=None, *, mode: str = "while", sizes=
         raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
     if mode == "map":
         go = jnp.ones(jax.tree_util.tree_leaves(y0)[0].shape[:1], bool) if active is None else active
-        return jax.lax.map(lambda a: solve(solver, model, a[0], a[1], active=a[2], steps_per_trip=steps_per_trip),
-                           (y0, consts, go))
+        return map_batch(lambda y, c, a: solve(solver, model, y, c, active=a, steps_per_trip=steps_per_trip),
+                         y0, consts, go, mode="map")
     if mode == "staged":
         state = jax.vmap(lambda y, c: solver.init(model, y, c))(y0, consts)
         return staged_while(lambda s, c=None: solver.step(model, s, c), lambda s, c=None: solver.terminate(model, s, c),
