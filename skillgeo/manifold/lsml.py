@@ -30,8 +30,8 @@ with one (its `frame_condition` falls under `FitOptions.min_frame_condition` at 
 none; `FitOptions(init="chart")` always starts restart 0 there, "synchronized" from frames
 synchronized between the centres (`skillgeo.manifold.synchronize`).
 Restarts run in parallel (`als_restarts`) and the one with the lowest final L among those
-without a vortex is kept; each stops when the relative improvement of L falls under `tol` or at `max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent
-planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
+without a vortex is kept; each stops when the relative improvement of L falls under `tol` or at
+`max_iter` (or, with `FitOptions(stop="tangent")`, when its tangent planes stop moving; with `FitOptions(stop="heldout")`, early stopping: when the residual on the
 edges of held-out samples, which the fit does not see, stops improving,
 `skillgeo.manifold.heldout`).  All restarts run together with the edge sums streamed in chunks
 (`skillgeo.manifold.alternation`, which also gives the cost of each step).
