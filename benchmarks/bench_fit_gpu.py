@@ -27,7 +27,8 @@ def main(argv=None):
                     help="also build the graph at this n with the k-d tree and check it is the same")
     ap.add_argument("--inits", default="projected,chart",
                     help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION:CHUNK (e.g. "
-                         "projected:0, the fit without the vortex rule; projected::65536, edge chunks of 65536): "
+                         "projected:0, the fit without the vortex rule; projected::65536, edge chunks of 65536; "
+                         "projected:::restart, the alternation's restart-major layout): "
                          "the first is timed cold and warm, the others warm")
     ap.add_argument("--skip-chart", action="store_true", help="do not time the chart's Isomap apart")
     a = ap.parse_args(argv)
@@ -74,13 +75,14 @@ def main(argv=None):
         runs = [("first_call_s", 0, inits[0])] + [("run_s" if k == 0 else f"run_{init.replace(':', '_')}_s", 1, init)
                                                    for k, init in enumerate(inits)]
         for name, key, init in runs:  # the first init is the default; the others, ratios in this run
-            with CompileMeter() as cm:
+            with CompileMeter() as cm, PhaseMeter() as pm:
                 t = time.perf_counter()
                 m = sg.fit(X, E, 6, 40, key=jax.random.key(key), restarts=8, store_paths=False,
                            options=_options(sg, init))
                 jax.block_until_ready(m.theta)
                 row[name] = time.perf_counter() - t
             row[name.replace("_s", "") + "_compile"] = cm.as_dict()
+            row[name.replace("_s", "") + "_phases_s"] = pm.as_dict()
             # below FitOptions.min_frame_condition everywhere: "projected" ran its chart restart
             row[name.replace("_s", "") + "_frame_conditions"] = np.asarray(
                 m.diagnostics.restart_frame_condition).round(4).tolist()
@@ -94,14 +96,48 @@ def main(argv=None):
     return R
 
 
+class PhaseMeter:
+    """Seconds spent in each step of `skillgeo.manifold.lsml.fit` (its module-level functions, each
+    waited for), while the context is open: where a fit's time goes beyond the alternation."""
+
+    NAMES = ("_validate", "heldout_split", "choose_centres", "edge_terms_jit", "initial_theta_jit",
+             "alternation_problem_jit", "als_restarts", "chunked_features_jit", "restart_frame_conditions_jit",
+             "_chart_differences", "centre_residuals_jit", "knn", "centre_frame_conditions_jit")
+
+    def __enter__(self):
+        from skillgeo.manifold import lsml
+        self.mod, self.saved, self.t = lsml, {}, {}
+        for name in self.NAMES:
+            fn = getattr(lsml, name)
+            self.saved[name] = fn
+
+            def timed(*a, _fn=fn, _name=name, **k):
+                t = time.perf_counter()
+                out = jax.block_until_ready(_fn(*a, **k))
+                self.t[_name] = self.t.get(_name, 0.0) + time.perf_counter() - t
+                return out
+
+            setattr(lsml, name, timed)
+        return self
+
+    def __exit__(self, *exc):
+        for name, fn in self.saved.items():
+            setattr(self.mod, name, fn)
+
+    def as_dict(self):
+        return {k: round(v, 3) for k, v in self.t.items()}
+
+
 def _options(sg, spec: str):
-    """FitOptions of an --inits entry INIT[:MIN_FRAME_CONDITION[:CHUNK]] (empty parts: the defaults)."""
-    init, tau, chunk = (spec.split(":") + ["", ""])[:3]
+    """FitOptions of an --inits entry INIT[:MIN_FRAME_CONDITION[:CHUNK[:LAYOUT]]] (empty parts: the defaults)."""
+    init, tau, chunk, layout = (spec.split(":") + ["", "", ""])[:4]
     kw = dict(init=init)
     if tau:
         kw["min_frame_condition"] = float(tau)
     if chunk:
         kw["chunk"] = int(chunk)
+    if layout:
+        kw["layout"] = layout
     return sg.FitOptions(**kw)
 
 

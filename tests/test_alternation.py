@@ -31,12 +31,13 @@ def edges_problem():
     return tuple(jnp.asarray(a) for a in (Phi, Delta, theta, eps))
 
 
-def test_chunked_normal_equations_match_dense(edges_problem):
+@pytest.mark.parametrize("layout", ["restart", "edge"])
+def test_chunked_normal_equations_match_dense(edges_problem, layout):
     Phi, Delta, _, eps = edges_problem
     R, E, d = eps.shape
     f = Phi.shape[1]
-    one = alt.normal_equations(eps, Phi, Delta, E)
-    four = alt.normal_equations(eps, Phi, Delta, 512)
+    one = alt.normal_equations(eps, Phi, Delta, E, layout)
+    four = alt.normal_equations(eps, Phi, Delta, 512, layout)
     P, De, ep = np.asarray(Phi), np.asarray(Delta), np.asarray(eps)
     for r in range(R):
         Z = (P[:, :, None] * ep[r][:, None, :]).reshape(E, f * d)
@@ -46,12 +47,13 @@ def test_chunked_normal_equations_match_dense(edges_problem):
     np.testing.assert_allclose(np.asarray(four[0]), np.asarray(one[0]), rtol=1e-12, atol=1e-12 * E)
 
 
-def test_chunked_eps_step_and_data_match_reference(edges_problem):
+@pytest.mark.parametrize("layout", ["restart", "edge"])
+def test_chunked_eps_step_and_data_match_reference(edges_problem, layout):
     Phi, Delta, theta, _ = edges_problem
     E = Phi.shape[0]
     lam = 1e-3
-    eps4, data4, e24 = alt.eps_and_data(theta, Phi, Delta, lam, 512)
-    eps1, data1, _ = alt.eps_and_data(theta, Phi, Delta, lam, E)
+    eps4, data4, e24 = alt.eps_and_data(theta, Phi, Delta, lam, 512, layout)
+    eps1, data1, _ = alt.eps_and_data(theta, Phi, Delta, lam, E, layout)
     for r in range(theta.shape[0]):
         ref = np.asarray(eps_step(theta[r], Phi, Delta, lam))  # the per-edge LU solve
         np.testing.assert_allclose(np.asarray(eps4[r]), ref, rtol=1e-10, atol=1e-12)
@@ -112,6 +114,21 @@ def test_chunk_size_does_not_change_the_fit():
                                np.asarray(a.diagnostics.objective_history), rtol=1e-10)
 
 
+def test_edge_layout_gives_the_restart_layouts_fit():
+    """The GPU's edge-major layout of the edge passes (`alternation.LAYOUTS`), run here on the CPU, gives
+    the CPU's restart-major fit to rounding (float64), with the heldout rule's extra pass too."""
+    X = sample_cap(np.random.default_rng(0), 200)
+    E = sg.neighborhood_graph(X)
+    kw = dict(key=jax.random.key(0), restarts=3, store_paths=False)
+    for stop in ("objective", "heldout"):
+        a, b = (sg.fit(X, E, 2, 6, options=sg.FitOptions(max_iter=10, chunk=512, stop=stop, layout=lay), **kw)
+                for lay in ("restart", "edge"))
+        np.testing.assert_allclose(np.asarray(b.theta), np.asarray(a.theta), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(b.diagnostics.objective_history),
+                                   np.asarray(a.diagnostics.objective_history), rtol=1e-10)
+    assert alt.resolve_layout("auto") == alt.LAYOUTS["cpu"] == "restart"
+
+
 def _moves(m1, m2):
     """Largest tangent-plane move at the centres between two models (root sum of squared sines)."""
     Q1, Q2 = (np.asarray(jax.vmap(sg.tangent_basis, in_axes=(None, 0))(m, m1.centres)) for m in (m1, m2))
@@ -162,6 +179,7 @@ def test_bad_stop_options():
     X = sample_cap(np.random.default_rng(0), 30)
     E = sg.neighborhood_graph(X)
     for opts, name in [(sg.FitOptions(stop="never"), "options.stop"), (sg.FitOptions(chunk=1000), "options.chunk"),
+                       (sg.FitOptions(layout="column"), "options.layout"),
                        (sg.FitOptions(tol_tangent=-1.0), "options.tol_tangent")]:
         with pytest.raises(ValueError, match=name.replace(".", r"\.")):
             sg.fit(X, E, 2, 5, key=jax.random.key(0), options=opts)

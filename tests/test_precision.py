@@ -73,9 +73,10 @@ def test_model_kernels_are_highest_under_a_users_jit(cap_model, public):
     assert precisions and all(p == "HIGHEST,HIGHEST" for p in precisions), precisions
 
 
-def test_fit_products_are_highest(cap_data, monkeypatch):
+@pytest.mark.parametrize("layout", ["restart", "edge"])  # the CPU's and the GPU's edge passes
+def test_fit_products_are_highest(cap_data, monkeypatch, layout):
     X, _ = cap_data
     original, seen = _spy(monkeypatch, fit_mod, "als_restarts")
     sg.fit(X[:120], sg.neighborhood_graph(X[:120]), 2, 6, key=jax.random.key(0), restarts=2,
-           options=sg.FitOptions(max_iter=3))
+           options=sg.FitOptions(max_iter=3, layout=layout))
     _assert_highest(original, seen)

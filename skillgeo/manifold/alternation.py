@@ -35,6 +35,8 @@ from skillgeo.manifold.model import frames_condition, orthonormal_basis
 __all__ = [
     "ALSState",
     "HeldOut",
+    "LAYOUTS",
+    "resolve_layout",
     "als_batched",
     "edge_gram",
     "centre_sums",
@@ -89,6 +91,22 @@ class HeldOut(NamedTuple):
     Delta: jax.Array
     patience: jax.Array
     tol: jax.Array
+
+
+# the edge passes' layouts: "restart" puts the restart axis first ([R, C, ...], one product per restart), "edge"
+# puts the chunk's edges first with the restarts side by side in the columns of one product ([C, R, ...]);
+# FitOptions.layout "auto" picks LAYOUTS[backend]
+LAYOUTS = {"cpu": "restart", "gpu": "edge"}
+
+
+def resolve_layout(layout: str = "auto") -> str:
+    """layout when it names one of `LAYOUTS`' values, else ("auto") the one for this backend (any
+    accelerator counts as "gpu")."""
+    if layout == "auto":
+        return LAYOUTS["cpu" if jax.default_backend() == "cpu" else "gpu"]
+    if layout not in LAYOUTS.values():
+        raise ValueError(f"layout: expected 'auto', 'restart' or 'edge', got {layout!r}")
+    return layout
 
 
 def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
@@ -151,22 +169,31 @@ def _packed_index(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return r, c, full
 
 
-def normal_equations(eps: jax.Array, Phi: jax.Array, Delta: jax.Array, chunk: int) -> tuple[jax.Array, jax.Array]:
+def normal_equations(eps: jax.Array, Phi: jax.Array, Delta: jax.Array, chunk: int,
+                     layout: str = "restart") -> tuple[jax.Array, jax.Array]:
     """(Z^T Z [R, f d, f d], Z^T Delta [R, f d, D]) of the theta-step, summed over edge chunks.
 
     eps [R, E, d], Phi [E, f], Delta [E, D]; Z_e = vec(Phi_e eps_e^T) (index k d + c) per restart.
     Z^T Z from the packed products sum_e P2_e W_e^T [R, f(f+1)/2, d(d+1)/2] (module docstring).
+    layout (`LAYOUTS`): "restart", one product per restart (batched over R); "edge", the restarts side by
+    side in the columns of one product per chunk (Z^T Delta as (Phi_e (x) Delta_e)^T eps_e, [f D, R d]).
     """
     R, E, d = eps.shape
     f, D = Phi.shape[1], Delta.shape[1]
     C, n = _chunks(E, chunk)
     fr, fc, ff = _packed_index(f)
     dr, dc, fd_ = _packed_index(d)
+    f2, d2 = len(fr), len(dr)
 
     def body(s, acc):
         S, B = acc
         ph, de, ep = _slice(Phi, s, C), _slice(Delta, s, C), _slice(eps, s, C, axis=1)
         P2 = ph[:, fr] * ph[:, fc]  # [C, f2]
+        if layout == "edge":
+            epc = jnp.transpose(ep, (1, 0, 2))  # [C, R, d]
+            W = (epc[:, :, dr] * epc[:, :, dc]).reshape(C, R * d2)
+            Y = (ph[:, :, None] * de[:, None, :]).reshape(C, f * D)
+            return S + jnp.einsum("cp,cq->pq", P2, W), B + jnp.einsum("cp,cq->pq", Y, epc.reshape(C, R * d))
         W = ep[:, :, dr] * ep[:, :, dc]  # [R, C, d2]
         S = S + jnp.einsum("cp,rcq->rpq", P2, W)
         V = ep[:, :, :, None] * de[None, :, None, :]  # [R, C, d, D]
@@ -174,32 +201,46 @@ def normal_equations(eps: jax.Array, Phi: jax.Array, Delta: jax.Array, chunk: in
         return S, B
 
     z = jnp.zeros((), Phi.dtype)
-    S, B = jax.lax.fori_loop(0, n, body, (jnp.zeros((R, len(fr), len(dr))) + z, jnp.zeros((R, f, d, D)) + z))
+    if layout == "edge":
+        S, B = jax.lax.fori_loop(0, n, body, (jnp.zeros((f2, R * d2)) + z, jnp.zeros((f * D, R * d)) + z))
+        S = S.reshape(f2, R, d2).transpose(1, 0, 2)
+        B = B.reshape(f, D, R, d).transpose(2, 0, 3, 1)
+    else:
+        S, B = jax.lax.fori_loop(0, n, body, (jnp.zeros((R, f2, d2)) + z, jnp.zeros((R, f, d, D)) + z))
     ZtZ = S[:, ff[:, None, :, None], fd_[None, :, None, :]]  # [R, f, d, f, d]
     return ZtZ.reshape(R, f * d, f * d), B.reshape(R, f * d, D)
 
 
-def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, chunk: int):
+def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, chunk: int, layout: str = "restart"):
     """(eps [R, E, d], data [R], eps2 [R]) of the eps-step for theta [R, f, D, d], over edge chunks.
 
     eps_e = (H_e^T H_e + lam_eps I)^{-1} H_e^T Delta_e, H_e = sum_k Phi_ek Theta_k; data =
     sum_e ||H_e eps_e - Delta_e||^2 and eps2 = sum_e ||eps_e||^2 at those eps.  A zero row of Phi
-    and Delta (padding) gives eps_e = 0 for lam_eps > 0.  H_e is laid out [R, C, d, D] so that every
-    per-edge product (`edge_gram`, H_e^T Delta_e, H_e eps_e) is a fused multiply-and-sum.
+    and Delta (padding) gives eps_e = 0 for lam_eps > 0.  H_e is laid out [R, C, d, D] ("restart") or
+    [C, R, d, D] ("edge": one product Phi_c [C, f] Theta [f, R d D] per chunk) so that every per-edge
+    product (`edge_gram`, H_e^T Delta_e, H_e eps_e) is a fused multiply-and-sum over D.
     """
     R, f, D, d = theta.shape
     E = Phi.shape[0]
     C, n = _chunks(E, chunk)
     eye = jnp.eye(d, dtype=theta.dtype)
+    edge = layout == "edge"
+    th2 = theta.transpose(1, 0, 3, 2).reshape(f, R * d * D)
 
     def body(s, acc):
         eps, data, e2 = acc
         ph, de = _slice(Phi, s, C), _slice(Delta, s, C)
-        Ht = jnp.einsum("ck,rkDd->rcdD", ph, theta)  # [R, C, d, D]: D minor, the reductions over it fuse
-        e = spd_solve(edge_gram(Ht) + lam_eps * eye, jnp.sum(Ht * de[None, :, None, :], axis=-1))
-        r = sum(Ht[..., a, :] * e[..., a, None] for a in range(d)) - de[None]  # H_e eps_e - Delta_e, unrolled over d
-        eps = jax.lax.dynamic_update_slice_in_dim(eps, e, s * C, axis=1)
-        return eps, data + jnp.sum(r**2, axis=(1, 2)), e2 + jnp.sum(e**2, axis=(1, 2))
+        if edge:
+            Ht = (ph @ th2).reshape(C, R, d, D)
+            de_ = de[:, None, :]  # [C, 1, D]
+        else:
+            Ht = jnp.einsum("ck,rkDd->rcdD", ph, theta)  # [R, C, d, D]: D minor, the reductions over it fuse
+            de_ = de[None]
+        e = spd_solve(edge_gram(Ht) + lam_eps * eye, jnp.sum(Ht * de_[..., None, :], axis=-1))
+        r = sum(Ht[..., a, :] * e[..., a, None] for a in range(d)) - de_  # H_e eps_e - Delta_e, unrolled over d
+        ax = (0, 2) if edge else (1, 2)
+        eps = jax.lax.dynamic_update_slice_in_dim(eps, jnp.transpose(e, (1, 0, 2)) if edge else e, s * C, axis=1)
+        return eps, data + jnp.sum(r**2, axis=ax), e2 + jnp.sum(e**2, axis=ax)
 
     zR = jnp.zeros((R,), theta.dtype)
     return jax.lax.fori_loop(0, n, body, (jnp.zeros((R, E, d), theta.dtype), zR, zR))
@@ -275,7 +316,7 @@ def tangent_change(theta_new, theta_old, Phi_centres) -> jax.Array:
 
 
 def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
-                max_iter: int, stop: str, chunk: int, heldout: HeldOut | None = None) -> ALSState:
+                max_iter: int, stop: str, chunk: int, heldout: HeldOut | None = None, layout: str = "restart") -> ALSState:
     """R restarts of alternating least squares from theta0 [R, f, D, d] (one lax.while_loop).
 
     Each alternation: theta_r = (Z^T Z + reg)^{-1} Z^T Delta (Cholesky), then the eps-step and L
@@ -287,11 +328,12 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
     eps-step's residual sum_h ||H_h eps_h - Delta_h||^2 / sum_h ||Delta_h||^2, one more eps pass
     over those edges per alternation) has not fallen below (1 - heldout.tol) times its last
     improvement for heldout.patience alternations.  The loop ends when every restart stopped.
+    layout: the edge passes' array layout (`LAYOUTS`; the same sums up to rounding).
     """
     R = theta0.shape[0]
     d = theta0.shape[3]
     total = jnp.sum(Delta**2)
-    eps0, _, _ = eps_and_data(theta0, Phi, Delta, lam_eps, chunk)
+    eps0, _, _ = eps_and_data(theta0, Phi, Delta, lam_eps, chunk, layout)
     hist0 = jnp.full((R, max_iter), jnp.nan, dtype=Delta.dtype)
     inf = jnp.full((R,), jnp.inf, Delta.dtype)
     zero = jnp.zeros((R,), jnp.int32)
@@ -300,7 +342,7 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
         raise ValueError('stop: "heldout" needs the held-out edges (heldout=HeldOut(...))')
 
     def heldout_residual(theta):
-        _, data, _ = eps_and_data(theta, heldout.Phi, heldout.Delta, lam_eps, min(chunk, heldout.Phi.shape[0]))
+        _, data, _ = eps_and_data(theta, heldout.Phi, heldout.Delta, lam_eps, min(chunk, heldout.Phi.shape[0]), layout)
         return data / jnp.maximum(jnp.sum(heldout.Delta**2), jnp.finfo(Delta.dtype).tiny)
 
     def active(s):
@@ -315,13 +357,13 @@ def als_batched(theta0, Phi, Delta, reg, Phi_centres, lam_eps, tol, tol_tangent,
 
     def body(s):
         on = active(s)
-        ZtZ, ZtD = normal_equations(s.eps, Phi, Delta, chunk)
+        ZtZ, ZtD = normal_equations(s.eps, Phi, Delta, chunk, layout)
         f = ZtZ.shape[1] // d
         L = jnp.linalg.cholesky(ZtZ + reg)  # [R, f d, f d]: (f d)^3 / 3 per restart
         y = jax.lax.linalg.triangular_solve(L, ZtD, left_side=True, lower=True)
         sol = jax.lax.linalg.triangular_solve(L, y, left_side=True, lower=True, transpose_a=True)  # [R, f d, D]
         theta = sol.reshape(R, f, d, -1).transpose(0, 1, 3, 2)
-        eps, data, e2 = eps_and_data(theta, Phi, Delta, lam_eps, chunk)
+        eps, data, e2 = eps_and_data(theta, Phi, Delta, lam_eps, chunk, layout)
         th = theta.transpose(0, 1, 3, 2).reshape(R, f * d, -1)  # [R, (f d), D]
         loss = data + lam_eps * e2 + jnp.sum(th * jnp.einsum("pq,rqD->rpD", reg, th), axis=(1, 2))
         moved = tangent_change(theta, s.theta, Phi_centres) if stop == "tangent" else s.tangent_change

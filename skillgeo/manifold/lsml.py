@@ -55,13 +55,15 @@ import numpy as np
 
 from skillgeo._checks import as_finite_array
 from skillgeo._jit import jit
-from skillgeo.manifold.alternation import ALSState, HeldOut, als_batched, centre_sums, restart_frame_conditions
+from skillgeo.manifold.alternation import (ALSState, HeldOut, als_batched, centre_sums, resolve_layout,
+                                           restart_frame_conditions)
 from skillgeo.manifold.chart import isomap_chart
 from skillgeo.manifold.features import choose_centres
 from skillgeo.manifold.heldout import heldout_split, key_seed
 from skillgeo.manifold.graph import shortest_path_predecessors
 from skillgeo.manifold.problem import (alternation_problem_jit, chunked_features, edge_terms_jit, initial_theta_jit,
                                       pad_rows_jit)
+from skillgeo.manifold.neighbors import knn
 from skillgeo.manifold.model import FitDiagnostics, TangentModel, centre_frame_conditions
 from skillgeo.manifold.options import FitOptions, is_int, validate_options
 
@@ -152,7 +154,7 @@ chunked_features_jit = jit(chunked_features, static_argnums=(3, 4))
 
 
 # the program `fit` runs: all restarts of theta0 [restarts, f, D, d] at once, edges streamed in chunks
-als_restarts = jit(als_batched, static_argnums=(8, 9, 10))
+als_restarts = jit(als_batched, static_argnums=(8, 9, 10, 12))
 
 
 def _restart(st: ALSState, best, T):
@@ -351,8 +353,9 @@ def fit(
             heldout = HeldOut(Phi_h, Delta_h, jnp.asarray(options.patience, jnp.int32),
                               jnp.asarray(options.tol_heldout, dtype))
 
+    layout = resolve_layout(options.layout)
     st = als_restarts(theta0, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol, options.tol_tangent,
-                      options.max_iter, options.stop, chunk, heldout)
+                      options.max_iter, options.stop, chunk, heldout, layout)
     finite = jnp.all(jnp.isfinite(st.theta.reshape(restarts, -1)), axis=1) & jnp.isfinite(st.loss)
     if not bool(jnp.any(finite)):
         raise ValueError(
@@ -377,7 +380,7 @@ def fit(
                 theta_c = initial_theta_jit(jnp.asarray(B[:1], dtype), Phi_features, Delta, dim, chunk, "chart", dY)
                 theta_c = theta_c if W is None else jnp.einsum("jk,rkDd->rjDd", W[1], theta_c)
             st_c = als_restarts(theta_c, Phi, Delta, reg, Phi_centres, options.lam_eps, options.tol,
-                                options.tol_tangent, options.max_iter, options.stop, chunk, heldout)
+                                options.tol_tangent, options.max_iter, options.stop, chunk, heldout, layout)
             fc_c = frame_conditions(st_c)[0]
             if bool(fc_c >= tau) and bool(jnp.all(jnp.isfinite(st_c.theta)) & jnp.isfinite(st_c.loss[0])):
                 # kept in restart 0's place only without a vortex itself (else the fit is as without the rule)
@@ -405,9 +408,9 @@ def fit(
     else:
         pred, max_hops = None, 0
 
-    from scipy.spatial import cKDTree
-
-    support = 2.0 * float(cKDTree(X).query(X, k=2)[0][:, 1].max())
+    # twice the largest nearest-sample distance, exactly (`neighbors.knn`: the k-d tree on a CPU, dense blocks on
+    # a GPU; a single-threaded k-d tree query took ~1 min of bench_fit_gpu's 100,000 samples in D = 30)
+    support = 2.0 * float(knn(X, 2)[0][:, 1].max())
     diag = FitDiagnostics(
         err_history=history,
         objective_history=objective_history,

@@ -37,6 +37,8 @@ class FitOptions:
     chunk: edges per chunk of the streamed edge sums (`skillgeo.manifold.alternation`), a
       multiple of 512: bounds the fit's temporaries at ~restarts * chunk * (D d + f d) numbers
       whatever the number of edges.  Results do not depend on it beyond rounding.
+    layout: the array layout of the alternation's edge passes (`skillgeo.manifold.alternation.LAYOUTS`):
+      "auto" (default) "restart" on a CPU, "edge" on a GPU; either gives the same fit up to rounding.
     init: "projected" (default): every restart from a random global frame projected on the
       centres' local PCA planes, and where every one of them ends with a vortex (see
       min_frame_condition) restart 0 runs again from the Jacobian frames of an Isomap chart of the
@@ -75,6 +77,7 @@ class FitOptions:
     holdout: float = 0.1
     patience: int = 5
     tol_heldout: float = 1e-3
+    layout: str = "auto"
 
 
 def is_int(v) -> bool:
@@ -114,6 +117,8 @@ def validate_options(options, width, width_scale, normalized, store_paths):
     if positive_float(options.min_frame_condition, "options.min_frame_condition", allow_zero=True) >= 1.0:
         raise ValueError(f"options.min_frame_condition: a frame condition lies in [0, 1]; expected a value "
                          f"in [0, 1), got {options.min_frame_condition!r}")
+    if options.layout not in ("auto", "restart", "edge"):
+        raise ValueError(f"options.layout: expected 'auto', 'restart' or 'edge', got {options.layout!r}")
     if not is_int(options.chunk) or options.chunk < 512 or options.chunk % 512:
         raise ValueError(f"options.chunk: must be a positive multiple of 512, got {options.chunk!r}")
     if width is None:
