@@ -8,7 +8,9 @@ every successful path within 0.01 of the surface where the data covers the true 
 pairs each).  Some true geodesics of the torus patch leave it (the inner rim is cheaper to travel: theta down to -1.9 against the
 patch's -pi/2); a learnt path between those endpoints extrapolates the model beyond the data (up to
 0.014 off the surface when written), so for those only the no-silent-failure bar holds, and pairs are
-drawn until 25 true geodesics lie inside."""
+drawn until 25 true geodesics lie inside.  The results' own certificate says the same without the oracle:
+successes whose extrapolation (`anchor.extrapolation`, the one-sidedness of the data around the path)
+stays below `anchor.EXTRAPOLATION_TOL` are within 0.01, and no covered pair is flagged."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from analytic_manifolds import CircleProduct, Cylinder, TorusPatch
 
 import skillgeo as sg
 from skillgeo import Status
+from skillgeo.geodesics.anchor import EXTRAPOLATION_TOL
 
 CASES = {
     "cylinder": (Cylinder(), 600, 20, 0.9),
@@ -67,6 +70,15 @@ def test_no_silent_failures_and_accurate_successes(case):
     np.testing.assert_array_equal(np.asarray(g.converged), ok)
     assert not np.any(ok & ((off > 0.02) | (rel > 0.03))), "a result claims success it does not have"
     assert np.all(rel[ok] <= 0.03) and np.all(off[ok & covered] <= 0.01)
+    # the extrapolation certificate tells the user what `covered` tells the test: a success that stays in
+    # the data (extrapolation <= EXTRAPOLATION_TOL) is within 0.01 of the surface, and no path whose true
+    # geodesic the data covers is flagged
+    ext = np.asarray(g.extrapolation)
+    print(f"{name}: extrapolation, covered max {ext[covered].max():.2f}; not covered (extrapolation, off, success) "
+          f"{[(round(float(e), 2), round(float(o), 4), bool(k)) for e, o, k in zip(ext[~covered], off[~covered], ok[~covered])]}")
+    assert np.all(np.isfinite(ext)) and np.all(ext >= 0)
+    assert np.all(off[ok & (ext <= EXTRAPOLATION_TOL)] <= 0.01)
+    assert np.all(ext[ok & covered] <= EXTRAPOLATION_TOL)
     assert np.median(rel) <= 0.01
     assert ok.mean() >= min_success
     # the certificate says where a path stands: successful paths are within manifold_tol of the data
@@ -100,6 +112,8 @@ def test_constrained_with_a_patch_keeps_to_the_surface(case):
     off = M.distance_to_surface(np.asarray(c.path)).max(axis=1)
     assert np.all(np.asarray(c.constraint_ok)[ok]) and np.all(off[ok] <= 0.02)
     assert ok.mean() >= 0.5
+    ext = np.asarray(c.extrapolation)
+    assert np.all(np.isfinite(ext)) and np.all(off[ok & (ext <= EXTRAPOLATION_TOL)] <= 0.01)
 
 
 def test_new_statuses_single_and_batched(case):

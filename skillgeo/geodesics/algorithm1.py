@@ -48,7 +48,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from skillgeo.geodesics.anchor import AnchorField, anchor_step, manifold_tolerance, off_manifold
+from skillgeo.geodesics.anchor import AnchorField, anchor_step, extrapolation, manifold_tolerance, off_manifold
 from skillgeo.geodesics.detour import segment_clearances
 from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
@@ -104,7 +104,7 @@ class Algorithm1State(NamedTuple):
     data_fields=[
         "path", "length", "converged", "iterations", "status", "min_clearance",
         "constraint_ok", "clearance_radius", "geodesic_length", "max_curvature", "err_manifold", "detour",
-        "off_manifold", "optimality",
+        "off_manifold", "optimality", "extrapolation",
     ],
     meta_fields=[],
 )
@@ -120,7 +120,8 @@ class ConstrainedResult:
     converged one); max_curvature [] max ||C_i||; err_manifold [];
     detour [] the start was the graph detour (the geodesic came within the force range);
     off_manifold [] max |r| over the points and segment midpoints (`skillgeo.geodesics.anchor`);
-    optimality [] `kkt_optimality` under the point clearances (`Algorithm1.optimality`)."""
+    optimality [] `kkt_optimality` under the point clearances (`Algorithm1.optimality`); extrapolation []
+    `anchor.extrapolation` over the points and midpoints (as `GeodesicResult.extrapolation`)."""
 
     path: jax.Array
     length: jax.Array
@@ -136,6 +137,7 @@ class ConstrainedResult:
     detour: jax.Array
     off_manifold: jax.Array
     optimality: jax.Array
+    extrapolation: jax.Array
 
 
 def clearance(path, obstacles, mask) -> jax.Array:
@@ -299,4 +301,5 @@ class Algorithm1:
             detour=c.detour,
             off_manifold=off,
             optimality=opt,
+            extrapolation=extrapolation(model, self.anchor, pts, jnp.concatenate([Q, Qm])),
         )

@@ -20,7 +20,10 @@ codimension, and it blends the samples within a few spacings, so one poorly fitt
 decide it.
 
 `off_manifold` = max |r| over a path's points and segment midpoints, in the data's units, is the
-certificate every path result carries; `default_manifold_tol` is the default threshold.
+certificate every path result carries; `default_manifold_tol` is the default threshold.  Where a path
+runs beyond the data (past its boundary, not between sparse samples) r extrapolates too;
+`extrapolation`, the tangential part of the same kernel mean shift, reports that (geodesic and
+constrained results).
 Cost per point (N samples, D ambient): a row of the [m, N] squared distances (shared with the
 support test), N exponentials and one row of the product of the weights with the field's table,
 N (2 D + D (D + 1) / 2) multiply-adds (D = 12, N = 500: 51 k; measured ~36 us for 18 points on one
@@ -41,9 +44,9 @@ from skillgeo._jit import jit
 from skillgeo.geodesics.path import frames, normal, safe_norm
 from skillgeo.manifold.model import TangentModel
 
-__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "AnchorField", "sample_sq_distances", "anchor_field",
-           "cached_anchor_field", "anchor_residual", "anchor_step", "off_manifold", "default_manifold_tol",
-           "manifold_tolerance"]
+__all__ = ["ANCHOR_WIDTH", "MANIFOLD_TOL_FRAC", "EXTRAPOLATION_TOL", "AnchorField", "sample_sq_distances",
+           "anchor_field", "cached_anchor_field", "kernel_weights", "anchor_residual", "anchor_step", "off_manifold",
+           "extrapolation", "default_manifold_tol", "manifold_tolerance"]
 
 # the anchor's kernel width: this many median sample spacings (about 10 samples carry the weight of
 # a point in 2-D data; a sample 5 widths farther than the nearest one weighs e^-25 of it)
@@ -51,6 +54,13 @@ ANCHOR_WIDTH = 1.5
 _HIGHEST = jax.lax.Precision.HIGHEST  # full float32 products under a user's jit too (XLA:GPU's default is TF32)
 # default manifold_tol: this fraction of the samples' median nearest-neighbour spacing
 MANIFOLD_TOL_FRAC = 0.25
+# `extrapolation` above this many kernel widths: the path has left the data along the surface, where the
+# anchor's certificate extrapolates too.  Measured (float64, `tests/test_anchored_geodesics.py`'s models and pairs):
+# paths whose true geodesic the data covers at most 1.24 (4-torus in R^12), 1.87 (torus patch) and 2.65 (cylinder:
+# an endpoint in a sparsely sampled corner of the patch); the torus patch's successes whose true geodesic leaves
+# the data, (extrapolation, largest distance to the true surface): (1.52, 0.002), (2.41, 0.006), (2.66, 0.009),
+# (2.90, 0.009), (3.30, 0.014).  A report, not a status: it ranks well but separates with little margin
+EXTRAPOLATION_TOL = 3.0
 
 
 class AnchorField(NamedTuple):
@@ -113,6 +123,17 @@ def cached_anchor_field(model: TangentModel) -> AnchorField:
     return model.derived("anchor_field", _anchor_field_jit, anchor_field)
 
 
+def kernel_weights(model: TangentModel, field: AnchorField, points: jax.Array, d2: jax.Array | None = None) -> jax.Array:
+    """[m, N] the anchor's normalised Gaussian weights w_i(p) of the training samples at points [m, D]
+    (d2 [m, N]: `sample_sq_distances` when at hand), relative to the nearest sample, so that a point far
+    from all data still has weights."""
+    if d2 is None:
+        d2 = sample_sq_distances(model, points)
+    z = (d2 - jax.lax.stop_gradient(jnp.min(d2, axis=1, keepdims=True))) / (field.width * field.width)
+    w = jnp.exp(-z)
+    return w / jnp.sum(w, axis=1, keepdims=True)
+
+
 def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
                     d2: jax.Array | None = None) -> jax.Array:
     """r(p) [m, D] at points [m, D] (module docstring); field: `anchor_field(model)`; Q [m, D, d]:
@@ -122,12 +143,7 @@ def anchor_residual(model: TangentModel, field: AnchorField, points: jax.Array, 
     [m, N, D] tensor): with y = p - x0, S = sum_i w_i P_i and the weighted centroid c,
     sum_i w_i N_i (p - x_i) = (p - c) - S y + sum_i w_i P_i (x_i - x0)."""
     D = points.shape[-1]
-    if d2 is None:
-        d2 = sample_sq_distances(model, points)
-    # Gaussian weights relative to the nearest sample (a point far from all data still has weights)
-    z = (d2 - jax.lax.stop_gradient(jnp.min(d2, axis=1, keepdims=True))) / (field.width * field.width)
-    w = jnp.exp(-z)
-    w = w / jnp.sum(w, axis=1, keepdims=True)  # [m, N]
+    w = kernel_weights(model, field, points, d2)
     agg = jnp.einsum("mn,cn->cm", w, field.table, precision=_HIGHEST).T  # [m, 2 D + D (D + 1) / 2]
     y = points - field.centre
     to_centroid = y - agg[:, :D]  # p - c
@@ -152,6 +168,28 @@ def off_manifold(model: TangentModel, field: AnchorField, points: jax.Array, Q: 
                  d2: jax.Array | None = None) -> jax.Array:
     """[] max |r(p)| over points [m, D] (frames Q [m, D, d] there when at hand)."""
     return jnp.max(safe_norm(anchor_residual(model, field, points, Q, d2)))
+
+
+def extrapolation(model: TangentModel, field: AnchorField, points: jax.Array, Q: jax.Array | None = None,
+                  d2: jax.Array | None = None) -> jax.Array:
+    """[] max over points [m, D] of |Q(p)^T (p - c(p))| / h, c(p) = sum_i w_i(p) x_i the anchor's weighted
+    centroid (frames Q [m, D, d] at the points when at hand): the tangential part of the mean shift
+    towards the data, in kernel widths.  The anchor's normal part, r, says how far p is off the data's
+    surface; this one says whether p has data around it along the surface or only on one side.  For
+    uniform data ending at a straight boundary it is the mean shift of a truncated normal, sigma
+    phi(a) / Phi(a) / h with sigma = h / sqrt(2) and a = -s / sigma at a point s outside (s < 0: inside):
+    ~0 well inside, 0.56 on the boundary, 1.32 one width out, about s / h far out
+    (`tests/test_anchor_extrapolation.py`); the learnt models' own samples measure 0.2 median, 0.56 at
+    most.  Between two sparse demonstrations the shift is symmetric (small) where the distance to the
+    nearest sample is not, which is why that distance was not used.  `EXTRAPOLATION_TOL` is where the
+    anchor's certificate stops being trustworthy (measured there)."""
+    D = points.shape[-1]
+    w = kernel_weights(model, field, points, d2)
+    to_centroid = points - field.centre - jnp.einsum("mn,cn->mc", w, field.table[:D], precision=_HIGHEST)
+    if Q is None:
+        Q = frames(model, points)
+    t = jnp.einsum("mDd,mD->md", Q, to_centroid, precision=_HIGHEST)
+    return jnp.max(safe_norm(t)) / field.width
 
 
 def manifold_tolerance(manifold_tol, field: AnchorField) -> jax.Array:

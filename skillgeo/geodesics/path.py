@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from skillgeo.manifold.model import TangentModel, tangent_basis
 
 __all__ = [
+    "with_midpoints",
     "stall_count",
     "frames",
     "path_frames",
@@ -69,6 +70,11 @@ def tangential(Q: jax.Array, v: jax.Array) -> jax.Array:
 def normal(Q: jax.Array, v: jax.Array) -> jax.Array:
     """Per-point normal component (I - Q Q^T) v."""
     return v - tangential(Q, v)
+
+
+def with_midpoints(path: jax.Array) -> jax.Array:
+    """[2n - 1, D] the points of path [n, D] and its segment midpoints."""
+    return jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
 
 
 def path_length(path: jax.Array) -> jax.Array:

@@ -55,10 +55,11 @@ import jax
 import jax.numpy as jnp
 
 from skillgeo.geodesics.anchor import (
-    AnchorField, anchor_field, anchor_residual, manifold_tolerance, off_manifold, sample_sq_distances,
+    AnchorField, anchor_field, anchor_residual, extrapolation, manifold_tolerance, off_manifold, sample_sq_distances,
 )
 from skillgeo.geodesics.optimality import first_order_optimality
 from skillgeo.geodesics.path import (
+    with_midpoints,
     clip_moves,
     err_manifold,
     frames,
@@ -96,7 +97,8 @@ class GeodesicState(NamedTuple):
 
 @partial(
     jax.tree_util.register_dataclass,
-    data_fields=["path", "length", "converged", "iterations", "status", "err_manifold", "off_manifold", "optimality"],
+    data_fields=["path", "length", "converged", "iterations", "status", "err_manifold", "off_manifold", "optimality",
+                 "extrapolation"],
     meta_fields=[],
 )
 @dataclasses.dataclass(frozen=True)
@@ -107,7 +109,9 @@ class GeodesicResult:
     STALLED, OFF_MANIFOLD, MAX_ITER, OUTSIDE_SUPPORT, NON_FINITE); err_manifold [] final err_M;
     off_manifold [] max |r| over the points and segment midpoints (the data anchor, in the data's
     units); optimality [] the first-order optimality measure (`first_order_optimality`: the largest move of a full
-    preconditioned shorten step, relative to the length)."""
+    preconditioned shorten step, relative to the length); extrapolation [] how far the points and midpoints
+    have left the data along the surface, in anchor kernel widths (`anchor.extrapolation`; above
+    `anchor.EXTRAPOLATION_TOL` the path runs where there is no data and off_manifold extrapolates too)."""
 
     path: jax.Array
     length: jax.Array
@@ -117,6 +121,7 @@ class GeodesicResult:
     err_manifold: jax.Array
     off_manifold: jax.Array
     optimality: jax.Array
+    extrapolation: jax.Array
 
 
 REST_ITERS = 5  # accepted iterations without a length gain > tol * L: the path is at rest
@@ -247,6 +252,7 @@ class StickShorten:
             err_manifold=err,
             off_manifold=off,
             optimality=opt,
+            extrapolation=extrapolation(model, self.anchor, with_midpoints(s.path), jnp.concatenate([s.Q, s.Qm])),
         )
 
 

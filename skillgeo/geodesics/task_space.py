@@ -84,6 +84,7 @@ from skillgeo.geodesics.driver import solve
 from skillgeo.geodesics.optimality import kkt_optimality
 from skillgeo.geodesics.path import (
     clip_moves, frames, inv_laplacian, path_frames, path_length, resample, safe_norm, stall_count, stick_step,
+    with_midpoints,
 )
 from skillgeo.geodesics.stick_shorten import path_certificates
 from skillgeo.manifold.model import TangentModel
@@ -155,11 +156,6 @@ def halving_sum(x: jax.Array, axis: int) -> jax.Array:
 def constraint_values(constraint: Callable, path: jax.Array, data: Any) -> jax.Array:
     """[n, K] h(q_i) at every point of path [n, D]."""
     return jax.vmap(lambda q: constraint(q, data))(path)
-
-
-def with_midpoints(path: jax.Array) -> jax.Array:
-    """[2n - 1, D] the points of path [n, D] and its segment midpoints."""
-    return jnp.concatenate([path, 0.5 * (path[1:] + path[:-1])])
 
 
 class PathRows(NamedTuple):
