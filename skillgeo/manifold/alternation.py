@@ -225,7 +225,7 @@ def eps_and_data(theta: jax.Array, Phi: jax.Array, Delta: jax.Array, lam_eps, ch
     C, n = _chunks(E, chunk)
     eye = jnp.eye(d, dtype=theta.dtype)
     edge = layout == "edge"
-    th2 = theta.transpose(1, 0, 3, 2).reshape(f, R * d * D)
+    th2 = theta.transpose(1, 0, 3, 2).reshape(f, R * d * D) if edge else None  # [f, (R, d, D)]
 
     def body(s, acc):
         eps, data, e2 = acc
