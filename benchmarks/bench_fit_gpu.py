@@ -26,7 +26,7 @@ def main(argv=None):
     ap.add_argument("--check-n", type=int, default=0,
                     help="also build the graph at this n with the k-d tree and check it is the same")
     ap.add_argument("--inits", default="projected,chart",
-                    help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION:CHUNK (e.g. "
+                    help="FitOptions.init values, each optionally INIT:MIN_FRAME_CONDITION:CHUNK:LAYOUT (e.g. "
                          "projected:0, the fit without the vortex rule; projected::65536, edge chunks of 65536; "
                          "projected:::restart, the alternation's restart-major layout): "
                          "the first is timed cold and warm, the others warm")
