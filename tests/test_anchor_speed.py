@@ -76,14 +76,17 @@ def test_certificate_from_the_carried_residual_equals_a_full_evaluation(cap_mode
     P, Q = cap_pairs
     g = sg.geodesic(cap_model, P[:4], Q[:4], n_points=24)
     field = anchor_field(cap_model)
+    # jitted (one program each, not hundreds of eager ops): the kernels compose under a user's jit
+    certify = jax.jit(lambda m, f, path: path_certificates(m, f, path))
+    certify_carried = jax.jit(lambda m, f, path: path_certificates(m, f, path, r=anchor_residual(m, f, path)))
+    full = []
     for path in np.asarray(g.path):
         path = jnp.asarray(path)
-        full = path_certificates(cap_model, field, path)
-        carried = path_certificates(cap_model, field, path, r=anchor_residual(cap_model, field, path))
-        np.testing.assert_allclose(np.asarray(carried), np.asarray(full), rtol=1e-12, atol=1e-15)
+        full.append(certify(cap_model, field, path))
+        carried = certify_carried(cap_model, field, path)
+        np.testing.assert_allclose(np.asarray(carried), np.asarray(full[-1]), rtol=1e-12, atol=1e-15)
     # and the result's certificate is that full evaluation
-    full = [float(path_certificates(cap_model, field, jnp.asarray(p))[1]) for p in np.asarray(g.path)]
-    np.testing.assert_allclose(np.asarray(g.off_manifold), full, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(g.off_manifold), [float(f[1]) for f in full], rtol=1e-9, atol=1e-12)
 
 
 def test_api_with_the_cached_field_equals_the_kernel_deriving_it(cap_model, cap_pairs):

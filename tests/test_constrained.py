@@ -8,6 +8,9 @@ from conftest import sample_cap
 
 import skillgeo as sg
 
+# one xdist worker runs this file: its module fixtures (two constrained compiles) are built once
+pytestmark = pytest.mark.xdist_group("constrained")
+
 
 @pytest.fixture(scope="module")
 def patch_case():
@@ -149,6 +152,7 @@ def test_detour_matches_scipy_dijkstra(cap_model, patch_case):
     e = np.argmin(np.where(node_ok, np.sum((X - qe) ** 2, 1), np.inf))
     ref = dijkstra(G.tocsr(), indices=s)[e]
     args = (cap_model, jnp.asarray(qs), jnp.asarray(qe), jnp.asarray(obs), jnp.ones(len(obs), bool), radius)
+    detour_vertices = jax.jit(detour_vertices)  # the kernel under a user's jit: one program for every query
     verts, length, found = detour_vertices(*args)
     assert bool(found) and int(verts[0]) == s and int(verts[-1]) == e
     np.testing.assert_allclose(float(length), ref, rtol=1e-9)
@@ -180,8 +184,9 @@ def test_bad_input(cap_model, patch_case):
         sg.constrained_geodesic(cap_model, qs, qe, np.zeros((0, 3)))
     with pytest.raises(ValueError, match="mask"):
         sg.constrained_geodesic(cap_model, qs, qe, obs, mask=np.ones(3, bool))
-    # an obstacle point on an endpoint is reported as a status inside jit
-    r = sg.constrained_geodesic(cap_model, qs, qe, np.concatenate([obs, qs[None]]), max_iter=50)
+    # an obstacle point on an endpoint is reported as a status inside jit (the fixture's program: the
+    # same number of obstacle points and options)
+    r = sg.constrained_geodesic(cap_model, qs, qe, np.concatenate([obs[:-1], qs[None]]))
     assert int(r.status) == 3
 
 

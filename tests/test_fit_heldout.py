@@ -13,6 +13,9 @@ import skillgeo as sg
 from skillgeo.manifold.heldout import heldout_split
 from skillgeo.manifold.lsml import FitOptions
 
+# one xdist worker runs this file: its module fixtures are built once
+pytestmark = pytest.mark.xdist_group("fit_heldout")
+
 HELDOUT = FitOptions(stop="heldout")
 
 

@@ -10,6 +10,9 @@ from skillgeo.robots.nao import data as D
 from skillgeo.robots.nao import steps as S
 from skillgeo.status import Status
 
+# one xdist worker runs this file: its module fixtures are built once
+pytestmark = pytest.mark.xdist_group("nao_data")
+
 
 @pytest.fixture(scope="module")
 def targets():

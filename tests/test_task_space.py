@@ -109,14 +109,15 @@ def test_a_stalled_length_is_rest_and_success_still_needs_optimality(cap_model, 
     ts = TaskSpaceConstrained(ball).anchored(cap_model)
     done = f(cap_model, bent(g.path), ts, c)
     assert int(done.status) == Status.SUCCESS
+    init, finish = jax.jit(ts.init), jax.jit(ts.finish)  # one program each instead of eager ops
     for path, want in ((done.path, Status.SUCCESS), (bent(g.path, 0.4), Status.STALLED)):
-        s = ts.init(cap_model, path, c)
+        s = init(cap_model, path, c)
         assert float(s.worst) >= 0
         s = s._replace(change=jnp.asarray(1.0), stall=jnp.asarray(STALL_ITERS))
         assert bool(ts.at_rest(s)) and bool(ts.terminate(cap_model, s._replace(it=jnp.asarray(1)), c))
         assert not bool(ts.at_rest(s._replace(stall=jnp.asarray(STALL_ITERS - 1))))
         assert not bool(ts.at_rest(s._replace(worst=jnp.asarray(-ts.skin))))  # infeasible: never at rest by the stall
-        assert int(ts.finish(cap_model, s, c).status) == want
+        assert int(finish(cap_model, s, c).status) == want
 
 
 def _dense_qp_reference(p, Q, rows, lam0, mu, rho, rounds, newton):
