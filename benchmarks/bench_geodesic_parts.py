@@ -20,27 +20,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.bench_core import core_problem
+from benchmarks.bench_core import core_problem, measure
 
 HERE = Path(__file__).resolve().parent
 
 
 def median_time(fn, reps: int) -> float:
-    """Median wall time of `reps` calls of fn after one untimed call (its compile)."""
-    jax.block_until_ready(fn())
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
+    """Median wall time of `reps` calls of fn after its first (compiling) call (`bench_core.measure`)."""
+    return measure(fn, reps=reps)["run_s"]
 
 
 def main(argv=None):
