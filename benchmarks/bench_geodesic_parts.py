@@ -41,6 +41,7 @@ def main(argv=None):
     ap.add_argument("--batches", default="1024,4096,16384,65536")
     ap.add_argument("--n-points", type=int, default=20)
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--api-only", action="store_true", help="time skillgeo.geodesic alone (no parts)")
     ap.add_argument("--out", default=None, help="JSON path (default results/geodesic_parts_<platform>.json)")
     a = ap.parse_args(argv)
     jax.config.update("jax_default_matmul_precision", "highest")  # as skillgeo's own programs
@@ -64,8 +65,19 @@ def main(argv=None):
     step = jax.jit(lambda m, s: jax.vmap(solver.step, in_axes=(None, 0, None))(m, s, None))
     loop = jax.jit(lambda m, p: solve(solver, m, p, mode="staged"))
     finish = jax.jit(lambda m, s: jax.vmap(solver.finish, in_axes=(None, 0))(m, s))
+
+    def record(B, row):  # one batch's figures, the JSON rewritten after each
+        row["paths_per_s_api"] = B / row["api_s"]
+        res["batches"][str(B)] = row
+        print(B, json.dumps(row), flush=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
+
     for B in batches:
         qa, qb = jnp.asarray(QA[:B], jnp.float32), jnp.asarray(QB[:B], jnp.float32)
+        if a.api_only:
+            record(B, {"api_s": median_time(lambda: sg.geodesic(model, qa, qb, n_points=n).path, a.reps)})
+            continue
         p0 = start(model, qa, qb)
         s0 = init(model, p0)
         s = loop(model, p0)
@@ -90,11 +102,7 @@ def main(argv=None):
         row["solve_us_per_path_step"] = 1e6 * row["solve_s"] / row["path_steps"]
         row["lane_steps"] = int(sum(c * (t - (trips[k - 1] if k else 0)) for k, (c, t) in enumerate(zip(sizes, trips))))
         row["solve_us_per_lane_step"] = 1e6 * row["solve_s"] / max(row["lane_steps"], 1)
-        row["paths_per_s_api"] = B / row["api_s"]
-        res["batches"][str(B)] = row
-        print(B, json.dumps(row), flush=True)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(res, indent=1))
+        record(B, row)
     return res
 
 

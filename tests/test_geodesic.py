@@ -194,6 +194,30 @@ def test_iterate_with_several_steps_per_trip_stops_where_one_does(k, monkeypatch
         pathmod.trip(step, done, 0)
 
 
+def test_sub_batches_give_the_whole_batch_paths(cap_model, monkeypatch):
+    """A batch larger than the backend's `driver.SUB_BATCH` runs as consecutive sub-batches (the last padded):
+    every path, status and iteration count as in one batch; `map_sub_batches` against a plain batch call."""
+    from skillgeo.geodesics import driver
+    from skillgeo.geodesics.stick_shorten import StickShorten
+    from skillgeo.geodesics.unconstrained import geodesic_paths
+
+    x = jnp.arange(23.0)
+    out = driver.map_sub_batches(lambda a, b: {"s": a + b, "p": (a * b)[:, None] * jnp.arange(3.0)}, 8, x, 2 * x)
+    np.testing.assert_array_equal(np.asarray(out["s"]), 3 * np.arange(23.0))
+    np.testing.assert_array_equal(np.asarray(out["p"]), (2 * np.arange(23.0) ** 2)[:, None] * np.arange(3.0))
+    rng = np.random.default_rng(7)
+    A, B = sample_cap(rng, 19, 60.0), sample_cap(rng, 19, 60.0)
+    kernel = lambda m, a, b: geodesic_paths(m, a, b, StickShorten(), n_points=16)  # noqa: E731
+    whole = jax.jit(kernel)(cap_model, A, B)
+    monkeypatch.setitem(driver.SUB_BATCH, driver.backend(), 8)
+    assert driver.sub_batch_size(19) == 8 and driver.sub_batch_size(8) is None
+    sub = jax.jit(lambda m, a, b: kernel(m, a, b))(cap_model, A, B)  # a new function: traced with sub-batches of 8
+    np.testing.assert_array_equal(np.asarray(sub.status), np.asarray(whole.status))
+    np.testing.assert_array_equal(np.asarray(sub.iterations), np.asarray(whole.iterations))
+    np.testing.assert_allclose(np.asarray(sub.path), np.asarray(whole.path), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(sub.off_manifold), np.asarray(whole.off_manifold), rtol=1e-9, atol=1e-15)
+
+
 def test_staged_while_rejects_bad_sizes():
     from skillgeo.geodesics.driver import staged_while
 

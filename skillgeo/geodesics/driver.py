@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
-           "MODES", "CHUNK", "chunk_size", "backend", "batch_mode", "BATCH_MODES", "map_batch"]
+           "MODES", "CHUNK", "chunk_size", "SUB_BATCH", "sub_batch_size", "map_sub_batches", "backend", "batch_mode", "BATCH_MODES", "map_batch"]
 
 MODES = ("while", "scan", "staged", "map")
 
@@ -190,6 +190,35 @@ CHUNK = {"cpu": 4, "gpu": STAGES["gpu"][1]}
 def chunk_size(batch: int) -> int:
     """Static instances per chunk (`CHUNK`) for a batch of `batch`."""
     return min(int(batch), CHUNK[backend()])
+
+
+# paths per sub-batch of a large batched solve, per backend (`map_sub_batches`; None: one batch).  On an H200 the
+# staged geodesic loop costs 0.30 us per lane step at 4,096 paths and 0.42 us from 16,384 up (one vmapped step
+# alone 0.44-0.49 us per path at every size: `benchmarks/bench_geodesic_parts.py`,
+# `results/geodesic_parts_gpu_h200.json`), so a larger batch runs as consecutive sub-batches of 4,096
+SUB_BATCH = {"gpu": 4096, "cpu": None}
+
+
+def sub_batch_size(batch: int) -> int | None:
+    """The static sub-batch (`SUB_BATCH`) for a batch of `batch`, or None where the batch runs whole."""
+    size = SUB_BATCH[backend()]
+    return size if size is not None and int(batch) > size else None
+
+
+def map_sub_batches(fn, size: int, *xs):
+    """fn (a batch function: [b, ...] leaves in, a pytree of [b, ...] leaves out) over xs ([B, ...] leaves) in
+    consecutive sub-batches of `size` (one `lax.map`; the last padded with copies of the first instance,
+    whose results are dropped): fn's results for the B instances, batched along a leading axis."""
+    batch = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    n_sub = -(-batch // size)
+    pad = n_sub * size - batch
+
+    def split(x):
+        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])]) if pad else x
+        return x.reshape((n_sub, size) + x.shape[1:])
+
+    out = jax.lax.map(lambda a: fn(*a), jax.tree_util.tree_map(split, xs))
+    return jax.tree_util.tree_map(lambda y: y.reshape((n_sub * size,) + y.shape[2:])[:batch], out)
 
 
 def staged_while(step, done, state, sizes: tuple[int, ...] | None = None, consts=None, active=None,

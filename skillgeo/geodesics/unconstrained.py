@@ -22,7 +22,7 @@ import numpy as np
 
 from skillgeo._jit import jit
 from skillgeo.geodesics.anchor import cached_anchor_field
-from skillgeo.geodesics.driver import chunk_size, solve, stage_sizes
+from skillgeo.geodesics.driver import chunk_size, map_sub_batches, solve, stage_sizes, sub_batch_size
 from skillgeo.geodesics.initial import INITS, initial_path
 from skillgeo.geodesics.inputs import check_choice, check_count, check_endpoints, check_number, guard_reverse_mode
 from skillgeo.geodesics.stick_shorten import GeodesicResult, StickShorten
@@ -68,12 +68,17 @@ def geodesic_paths(model: TangentModel, q_start: jax.Array, q_end: jax.Array, so
     and short tail cost little, so staged stays the default on every backend), or vmapped whole when
     differentiable.  Each path takes exactly the iterations of `geodesic_path`, the second start
     included: the paths that need it are gathered into chunks of `driver.CHUNK` paths (a while loop over
-    the chunks: none when no path needs it), so the other paths pay nothing."""
+    the chunks: none when no path needs it), so the other paths pay nothing.  A staged batch larger than
+    the backend's `driver.SUB_BATCH` (default sizes) runs as consecutive sub-batches of that size."""
     solver = solver.anchored(model)
     if differentiable:
         fn = partial(geodesic_path, solver=solver, n_points=n_points, init=init, walk_steps=walk_steps,
                      differentiable=True)
         return jax.vmap(fn, in_axes=(None, 0, 0))(model, q_start, q_end)
+    sub = sub_batch_size(q_start.shape[0]) if sizes is None and mode == "staged" else None
+    if sub is not None:  # a batch larger than the backend's sub-batch: consecutive sub-batches (`driver.SUB_BATCH`)
+        return map_sub_batches(partial(geodesic_paths, model, solver=solver, n_points=n_points, init=init,
+                                       walk_steps=walk_steps, second_start=second_start, mode=mode), sub, q_start, q_end)
     start = jax.vmap(initial_path, in_axes=(None, 0, 0, None, None, None))
     path0 = start(model, q_start, q_end, n_points, init, walk_steps)
     s = solve(solver, model, path0, mode=mode, sizes=sizes)
