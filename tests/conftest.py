@@ -23,6 +23,19 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+@pytest.fixture(autouse=True)
+def lapack_cholesky_after_each_test():
+    """A test that runs MJX batches on the CPU in-process (the nao_walk experiment) switches the process to XLA's
+    Cholesky lowering (`skillgeo.sim.use_xla_cholesky_on_cpu`, process-wide by design); the LAPACK lowering is
+    restored after it, so that a later test in the same xdist worker that audits its programs' LAPACK calls
+    (test_alternation) sees the programs users compile (found when the test order changed: two such failures)."""
+    yield
+    from skillgeo.sim import jax_compat
+
+    if jax_compat.xla_cholesky_on_cpu_in_use():
+        jax_compat.restore_lapack_cholesky_on_cpu()
+
+
 def sample_cap(rng: np.random.Generator, n: int, max_polar_deg: float = 70.0) -> np.ndarray:
     """[n, 3] uniform samples of the unit sphere's cap with polar angle < max_polar_deg."""
     u = rng.uniform(np.cos(np.deg2rad(max_polar_deg)), 1.0, n)

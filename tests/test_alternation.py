@@ -218,7 +218,7 @@ def test_edge_terms_one_loop_body_and_values(normalized):
 
 
 def test_lapack_audit_flags_independent_calls_and_public_programs_have_none(cap_model):
-    """The HLO audit (tests/lapack_audit.py) flags two independent batched LU calls and not a
+    """The HLO audit (tests/lapack_audit.py) flags two independent batched Cholesky calls and not a
     dependent pair; the fit's tangent stop at d = 17 (its Cholesky path, 2 LAPACK calls) and `reach`
     (6) compile to programs whose LAPACK calls form one dependent chain.  (Audited once over the 3087
     programs compiled by the CLI, Nao, fit, task-space and arm7 tests: none had a concurrent pair.)"""
@@ -229,11 +229,8 @@ def test_lapack_audit_flags_independent_calls_and_public_programs_have_none(cap_
     def hlo(f, *args):
         return jax.jit(f).lower(*args).compile().as_text()
 
-    # the audit's own check on LU (LAPACK getrf), not Cholesky: a worker that ran the nao_walk experiment
-    # has `use_xla_cholesky_on_cpu` in effect for the rest of the process (no LAPACK Cholesky left to flag)
-    lu = lambda x: jax.lax.linalg.lu(x)[0]  # noqa: E731
-    assert len(concurrent_lapack_pairs(hlo(lambda x, y: lu(x) + lu(y), a, a))) == 1
-    assert concurrent_lapack_pairs(hlo(lambda x, y: lu(y + lu(x)), a, a)) == []
+    assert len(concurrent_lapack_pairs(hlo(lambda x, y: jnp.linalg.cholesky(x) + jnp.linalg.cholesky(y), a, a))) == 1
+    assert concurrent_lapack_pairs(hlo(lambda x, y: jnp.linalg.cholesky(y + jnp.linalg.cholesky(x)), a, a)) == []
     rng = np.random.default_rng(0)
     new, old = rng.normal(size=(2, 2, 3, 19, 17))
     assert concurrent_lapack_pairs(hlo(alt.tangent_change, new, old, np.eye(3))) == []

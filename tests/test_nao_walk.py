@@ -148,6 +148,8 @@ _CHOLESKY_SCRIPT = textwrap.dedent("""
     before = (jax_compat.xla_cholesky_on_cpu_in_use(), jax_compat.cpu_cholesky_uses_lapack())
     ok = use_xla_cholesky_on_cpu()
     print("RESULT", before, ok, jax_compat.xla_cholesky_on_cpu_in_use(), jax_compat.cpu_cholesky_uses_lapack())
+    back = jax_compat.restore_lapack_cholesky_on_cpu()
+    print("RESTORED", back, jax_compat.xla_cholesky_on_cpu_in_use(), jax_compat.cpu_cholesky_uses_lapack())
 """)
 
 
@@ -157,6 +159,8 @@ def test_cholesky_workaround_is_explicit_opt_in():
     assert line, r.stdout[-2000:] + r.stderr[-2000:]
     # before the call: LAPACK's custom call; after it: XLA's own lowering
     assert line[0] == "RESULT (False, True) True True False", line[0]
+    # and undone (the test suite's conftest does so after each test): LAPACK's lowering again
+    assert "RESTORED True False True" in r.stdout, r.stdout[-2000:]
 
 
 @pytest.mark.timeout(400)

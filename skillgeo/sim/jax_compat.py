@@ -5,7 +5,8 @@ inside jaxlib's batched LAPACK Cholesky custom call (see shared/DEPENDENCY-NOTES
 ``cholesky_p`` on the CPU platform to XLA's own lowering (the one used on other platforms)
 avoids the custom call.  Nothing happens at import: :func:`use_xla_cholesky_on_cpu` (called by the
 code that runs MJX batches, e.g. ``skillgeo.robots.nao.rollout``'s entry points) changes the
-lowering for the whole process.  It is idempotent; if the private symbol is missing (another JAX
+lowering for the whole process (:func:`restore_lapack_cholesky_on_cpu` undoes it for later programs).
+It is idempotent; if the private symbol is missing (another JAX
 version) it returns False and changes nothing (GPU runs do not need it).
 """
 
@@ -32,6 +33,24 @@ def use_xla_cholesky_on_cpu() -> bool:
     return True
 
 
+def restore_lapack_cholesky_on_cpu() -> bool:
+    """Undo :func:`use_xla_cholesky_on_cpu` for the programs lowered from now on (jaxlib's LAPACK lowering
+    for ``platform="cpu"`` again; programs already compiled keep theirs); returns whether it is in place.
+    For a process that audits its programs' LAPACK calls after running MJX batches (the test suite)."""
+    global _APPLIED
+    if not _APPLIED:
+        return True
+    try:
+        from jax._src.lax import linalg as _linalg  # private
+        from jax.interpreters import mlir
+
+        mlir.register_lowering(_linalg.cholesky_p, _linalg._cholesky_cpu_lowering, platform="cpu")
+    except (AttributeError, ImportError):  # pragma: no cover - other JAX versions
+        return False
+    _APPLIED = False
+    return True
+
+
 def xla_cholesky_on_cpu_in_use() -> bool:
     """Whether :func:`use_xla_cholesky_on_cpu` has taken effect in this process."""
     return _APPLIED
@@ -47,4 +66,5 @@ def cpu_cholesky_uses_lapack() -> bool:
     return "lapack" in txt.lower() or "potrf" in txt.lower()
 
 
-__all__ = ["use_xla_cholesky_on_cpu", "xla_cholesky_on_cpu_in_use", "cpu_cholesky_uses_lapack"]
+__all__ = ["use_xla_cholesky_on_cpu", "restore_lapack_cholesky_on_cpu", "xla_cholesky_on_cpu_in_use",
+           "cpu_cholesky_uses_lapack"]
