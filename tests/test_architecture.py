@@ -53,8 +53,9 @@ FACE = "skillgeo"
 # {file: private modules / attributes used}.  Known and not policed by (a) because the object's type
 # is not known statically: `jitted._cache_size()` (jax's private cache counter on jitted functions).
 THIRD_PARTY_PRIVATE = {
-    # the CPU Cholesky lowering workaround (pinned jax version, checked on import)
-    "skillgeo/sim/jax_compat.py": {"jax._src.lax", "jax._src.lax.linalg._cholesky_lowering"},
+    # the CPU Cholesky lowering workaround (pinned jax version, checked on import) and its undo
+    "skillgeo/sim/jax_compat.py": {"jax._src.lax", "jax._src.lax.linalg._cholesky_lowering",
+                                   "jax._src.lax.linalg._cholesky_cpu_lowering"},
     # jax._src.monitoring's unregister_* (the public jax.monitoring lacks them in some versions)
     "benchmarks/bench_core.py": {"jax._src"},
 }
