@@ -36,7 +36,8 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["Solver", "solve", "iterate", "staged_while", "stage_sizes", "trip", "STEPS_PER_TRIP", "STAGES",
-           "MODES", "CHUNK", "chunk_size", "SUB_BATCH", "sub_batch_size", "map_sub_batches", "backend", "batch_mode", "BATCH_MODES", "map_batch"]
+           "MODES", "CHUNK", "chunk_size", "SUB_BATCH", "sub_batch_size", "map_sub_batches", "backend", "batch_mode",
+           "BATCH_MODES", "map_batch"]
 
 MODES = ("while", "scan", "staged", "map")
 
@@ -195,7 +196,8 @@ def chunk_size(batch: int) -> int:
 # paths per sub-batch of a large batched solve, per backend (`map_sub_batches`; None: one batch).  On an H200 the
 # staged geodesic loop costs 0.30 us per lane step at 4,096 paths and 0.42 us from 16,384 up (one vmapped step
 # alone 0.44-0.49 us per path at every size: `benchmarks/bench_geodesic_parts.py`,
-# `results/geodesic_parts_gpu_h200.json`), so a larger batch runs as consecutive sub-batches of 4,096
+# `results/geodesic_parts_gpu_h200.json`; 16 calls of 4,096 took 544 ms against 680 ms for one of 65,536), so a
+# larger batch runs as consecutive sub-batches of 4,096 (the sub-batched program itself not yet timed on a GPU)
 SUB_BATCH = {"gpu": 4096, "cpu": None}
 
 
