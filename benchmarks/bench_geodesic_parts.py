@@ -36,6 +36,27 @@ def median_time(fn, reps: int) -> float:
     return measure(fn, reps=reps)["run_s"]
 
 
+def parts(max_batch: int, n: int):
+    """bench_core's model and pairs QA, QB [max_batch, D], and the loop's parts as jitted programs
+    (start, init, step, loop, finish; module docstring), traced at full matmul precision."""
+    jax.config.update("jax_default_matmul_precision", "highest")  # as skillgeo's own programs
+    import skillgeo as sg
+    from skillgeo.geodesics.anchor import cached_anchor_field
+    from skillgeo.geodesics.driver import solve
+    from skillgeo.geodesics.initial import initial_path
+    from skillgeo.geodesics.unconstrained import stick_shorten_solver
+
+    X, QA, QB, _ = core_problem(max_batch=max_batch)
+    model = sg.fit(X, sg.neighborhood_graph(X), 4, 20, key=jax.random.key(1))
+    solver = stick_shorten_solver(model, 1e-6, 0.5, 0.5, 300).anchored(model, cached_anchor_field(model))
+    start = jax.jit(lambda m, qa, qb: jax.vmap(initial_path, in_axes=(None, 0, 0, None, None, None))(m, qa, qb, n, "graph", 0))
+    init = jax.jit(lambda m, p: jax.vmap(solver.init, in_axes=(None, 0, None))(m, p, None))
+    step = jax.jit(lambda m, s: jax.vmap(solver.step, in_axes=(None, 0, None))(m, s, None))
+    loop = jax.jit(lambda m, p: solve(solver, m, p, mode="staged"))
+    finish = jax.jit(lambda m, s: jax.vmap(solver.finish, in_axes=(None, 0))(m, s))
+    return model, QA, QB, (start, init, step, loop, finish)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1024,4096,16384,65536")
@@ -44,27 +65,15 @@ def main(argv=None):
     ap.add_argument("--api-only", action="store_true", help="time skillgeo.geodesic alone (no parts)")
     ap.add_argument("--out", default=None, help="JSON path (default results/geodesic_parts_<platform>.json)")
     a = ap.parse_args(argv)
-    jax.config.update("jax_default_matmul_precision", "highest")  # as skillgeo's own programs
     import skillgeo as sg
-    from skillgeo.geodesics.anchor import cached_anchor_field
-    from skillgeo.geodesics.driver import solve, stage_sizes
-    from skillgeo.geodesics.initial import initial_path
-    from skillgeo.geodesics.unconstrained import stick_shorten_solver
+    from skillgeo.geodesics.driver import stage_sizes
 
     batches = [int(b) for b in a.batches.split(",")]
-    X, QA, QB, _ = core_problem(max_batch=max(batches))
-    model = sg.fit(X, sg.neighborhood_graph(X), 4, 20, key=jax.random.key(1))
-    solver = stick_shorten_solver(model, 1e-6, 0.5, 0.5, 300).anchored(model, cached_anchor_field(model))
     n = a.n_points
+    model, QA, QB, (start, init, step, loop, finish) = parts(max(batches), n)
     out = Path(a.out) if a.out else HERE / "results" / f"geodesic_parts_{jax.default_backend()}.json"
     res = {"device": str(jax.devices()[0]), "jax": jax.__version__, "n_points": n, "setting": "bench_core",
            "batches": {}}
-
-    start = jax.jit(lambda m, qa, qb: jax.vmap(initial_path, in_axes=(None, 0, 0, None, None, None))(m, qa, qb, n, "graph", 0))
-    init = jax.jit(lambda m, p: jax.vmap(solver.init, in_axes=(None, 0, None))(m, p, None))
-    step = jax.jit(lambda m, s: jax.vmap(solver.step, in_axes=(None, 0, None))(m, s, None))
-    loop = jax.jit(lambda m, p: solve(solver, m, p, mode="staged"))
-    finish = jax.jit(lambda m, s: jax.vmap(solver.finish, in_axes=(None, 0))(m, s))
 
     def record(B, row):  # one batch's figures, the JSON rewritten after each
         row["paths_per_s_api"] = B / row["api_s"]

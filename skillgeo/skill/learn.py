@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import anchor_field, anchor_residual, default_manifold_tol
+from skillgeo.geodesics.anchor import anchor_field, anchor_residual, cached_anchor_field, default_manifold_tol
 from skillgeo.manifold.graph import neighborhood_graph
 from skillgeo.manifold.options import FitOptions
 from skillgeo.manifold.lsml import fit
@@ -131,6 +131,12 @@ def _pick_n_rbf(X, task, traj, dim, n_rbfs, folds, opts, progress) -> tuple[int,
                             "rule": "argmin mean held-out residual", "chosen_n_rbf": int(n_rbfs[i])}
 
 
+@jit
+def _off_manifold_each(model: TangentModel, points: jax.Array) -> jax.Array:
+    """[m] |r(p)| of the model's anchor at points [m, D] (one program; op by op it was ~50 tiny ones)."""
+    return jnp.linalg.norm(anchor_residual(model, anchor_field(model), points), axis=1)
+
+
 def _heldout_certificates(X, task, traj, dim, n_rbf, folds, opts) -> tuple[float, float, float, float]:
     """(held-out residual, train residual, max and median off-manifold |r| of held-out samples) over the folds."""
     held_res, train_res, offs = [], [], []
@@ -143,7 +149,7 @@ def _heldout_certificates(X, task, traj, dim, n_rbf, folds, opts) -> tuple[float
         held = edges_t[te[edges_t[:, 0]] | te[edges_t[:, 1]]]
         held_res.append(heldout_residual(m, X, held))
         train_res.append(float(m.diagnostics.residual))
-        offs.append(np.linalg.norm(np.asarray(anchor_residual(m, anchor_field(m), jnp.asarray(X[te], m.theta.dtype))), axis=1))
+        offs.append(np.asarray(_off_manifold_each(m, jnp.asarray(X[te], m.theta.dtype))))
     offs = np.concatenate(offs)
     return float(np.mean(held_res)), float(np.mean(train_res)), float(np.max(offs)), float(np.median(offs))
 
@@ -184,7 +190,7 @@ def learn(qpos, traj, task_fn: Callable, options: LearnOptions = LearnOptions(),
     held, train, off_max, off_med = _heldout_certificates(X, task, traj, dim, n_rbf, folds, options)
     graph = neighborhood_graph(X, task=task, traj=traj)
     model = fit(X, graph, dim, n_rbf, key=jax.random.key(options.seed), restarts=options.restarts)
-    tol = float(default_manifold_tol(anchor_field(model)))
+    tol = float(default_manifold_tol(cached_anchor_field(model)))  # the solvers' own field
     cr, fc = np.asarray(model.diagnostics.centre_residuals), np.asarray(model.diagnostics.frame_condition)
     report = LearnReport(dim, n_rbf, dim_cv, n_rbf_cv, held, train, off_max, off_med, tol, N, n_traj, int(len(graph)),
                          float(cr.max()), float(np.median(cr)), int(np.argmax(cr)),

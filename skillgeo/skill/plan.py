@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from skillgeo._jit import jit
-from skillgeo.geodesics.anchor import anchor_field, default_manifold_tol, off_manifold
+from skillgeo.geodesics.anchor import anchor_field, cached_anchor_field, default_manifold_tol, off_manifold
 from skillgeo.geodesics.driver import map_batch
 from skillgeo.geodesics.multistart import DELIVERABLE, bent_starts, shortest_deliverable
 from skillgeo.geodesics.reaching import Reach, reach_pose
@@ -168,6 +168,9 @@ def padded(fn, q: jax.Array, bucket: int = 1024) -> np.ndarray:
     return np.asarray(fn(jnp.concatenate([q, jnp.repeat(q[-1:], pad, axis=0)])))[:T]
 
 
+_off_manifold = jit(off_manifold)  # one program per path length (op by op: ~70 tiny compiles per plan)
+
+
 @jit
 def _constraint_rows(q, data):
     return constraint_values(robot_constraints, q, data)
@@ -263,7 +266,7 @@ def _plan_group(model, robot, reqs, timing: bool = True) -> list[Plan]:
     data_b = jax.tree_util.tree_map(lambda ax, *xs: xs[0] if ax is None else jnp.stack(xs), _BATCHED,
                                     *[d for d, _ in datas], is_leaf=lambda x: x is None)
     task_fn = task_map(robot, datas[0][0].kin)
-    tol = float(default_manifold_tol(anchor_field(model)))
+    tol = float(default_manifold_tol(cached_anchor_field(model)))  # the solvers' own field
     support = float(model.support)
     X = np.asarray(model.samples)
     Xt = task_positions(task_fn, jnp.asarray(X, dt))
@@ -355,8 +358,7 @@ def _certify(model, robot, req, data, layout, task_fn, geo, ref, path, way, time
         d = np.linalg.norm(xt - np.asarray(v, float)[None], axis=1)
         via_err.append(float(d.min()))
         via_t.append(float(timed.t[int(np.argmin(d))]))
-    f = anchor_field(model)
-    off_path = float(off_manifold(model, f, jnp.asarray(path, dt)))
+    off_path = float(_off_manifold(model, cached_anchor_field(model), jnp.asarray(path, dt)))
     cert = {
         "n_points": int(len(path)), "length": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))),
         "duration_s": timed.duration, "samples": int(len(timed.t)), "dt": req.dt,

@@ -14,12 +14,14 @@ wrappers of these functions).
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from skillgeo._jit import jit
 from skillgeo.manifold.io import load, load_metadata, save
 from skillgeo.manifold.model import tangent_basis
 from skillgeo.robots.generic import load_demos, load_robot, validate_demos
@@ -57,10 +59,8 @@ def learn_files(demos_path, robot_path, out, *, joints=None, task_site=None, tas
         files["cv_figure"] = str(cv)
     X = np.asarray(model.samples)
     every = max(1, len(X) // 300)
-    Xs = jnp.asarray(X[::every])
-    Q = jax.vmap(tangent_basis, in_axes=(None, 0))(model, Xs)
-    J = jax.vmap(jax.jacfwd(task_fn))(Xs)
-    files["tangent_figure"] = str(plot_tangents(task_positions(task_fn, X[::every]), np.asarray(J @ Q),
+    JQ = _task_tangents(model, task_fn, jnp.asarray(X[::every]))
+    files["tangent_figure"] = str(plot_tangents(task_positions(task_fn, X[::every]), np.asarray(JQ),
                                                 _sidecar(out, ".tangents.png")))
     rep["files"] = files
     return rep
@@ -106,6 +106,13 @@ def _write_plan(p: Plan, robot, model, req: PlanRequest, out: Path) -> dict:
                                         title=f"plan: {p.status.name.lower()}"))
     write_json(out.with_suffix(".json"), {**p.certificates, "files": files})
     return files
+
+
+@partial(jit, static_argnames=("task_fn",))
+def _task_tangents(model, task_fn, q):
+    """[n, 3, d] the learnt tangents at q [n, D] mapped to task space, J(q) Q(q) (one program)."""
+    Q = jax.vmap(tangent_basis, in_axes=(None, 0))(model, q)
+    return jax.vmap(jax.jacfwd(task_fn))(q) @ Q
 
 
 def plan_files(model_path, robot_path, req: PlanRequest, out) -> tuple[Plan, dict]:
