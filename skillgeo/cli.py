@@ -163,6 +163,9 @@ def register(name: str, help: str, configure: Callable[[argparse.ArgumentParser]
 def main(argv: list[str] | None = None) -> int:
     """``skillgeo COMMAND ...``: parse ``argv`` and run the subcommand; its exit code."""
     args = build_parser().parse_args(argv)
+    from skillgeo.compile_cache import use_compilation_cache
+
+    use_compilation_cache()  # a later command with the same programs reads them from disk
     return call(args.command_main, args)
 
 

@@ -37,6 +37,7 @@ FLOORS = {
     "skillgeo._checks": 0,
     "skillgeo.status": 0,
     "skillgeo.errors": 0,
+    "skillgeo.compile_cache": 0,
     "skillgeo.manifold": 1,
     "skillgeo.geodesics": 2,
     "skillgeo.parallel": 2,

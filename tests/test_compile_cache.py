@@ -27,3 +27,48 @@ def test_second_process_reads_every_program_from_cache(tmp_path):
     assert second["cache_misses"] == 0, second
     assert second["cache_hits"] == first["n_compiles"], r
     assert second["length"] == first["length"]  # same programs, same result
+
+
+_PROBE = ("import jax, json; from skillgeo.compile_cache import use_compilation_cache; d = use_compilation_cache(); "
+          "print(json.dumps([None if d is None else str(d), jax.config.jax_compilation_cache_dir, "
+          "jax.config.jax_persistent_cache_min_compile_time_secs]))")
+
+
+def _probe(env_changes: dict) -> list:
+    import json
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("SKILLGEO_CACHE_DIR", "JAX_COMPILATION_CACHE_DIR")}
+    env.update(env_changes)
+    r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_command_line_cache_location_and_switches(tmp_path):
+    """What `skillgeo` (cli.main) sets up: the XDG default, SKILLGEO_CACHE_DIR, "" for off, and a cache the
+    user gave jax left alone (each in a fresh process, as a command runs)."""
+    from skillgeo.compile_cache import MIN_COMPILE_S
+
+    xdg = tmp_path / "xdg"
+    assert _probe({"XDG_CACHE_HOME": str(xdg)}) == [str(xdg / "skillgeo" / "jax"), str(xdg / "skillgeo" / "jax"),
+                                                    MIN_COMPILE_S]
+    assert (xdg / "skillgeo" / "jax").is_dir()
+    mine = tmp_path / "mine"
+    assert _probe({"SKILLGEO_CACHE_DIR": str(mine)})[:2] == [str(mine), str(mine)]
+    off = _probe({"SKILLGEO_CACHE_DIR": "", "XDG_CACHE_HOME": str(xdg)})
+    assert off[0] is None and not off[1]
+    users = tmp_path / "users"
+    kept = _probe({"JAX_COMPILATION_CACHE_DIR": str(users), "SKILLGEO_CACHE_DIR": str(mine)})
+    assert kept[:2] == [str(users), str(users)] and kept[2] == 1.0  # jax's own threshold, untouched
+
+
+def test_every_command_sets_up_the_cache(monkeypatch, tmp_path):
+    import skillgeo.compile_cache as cc
+    from skillgeo.cli import main
+
+    calls = []
+    monkeypatch.setattr(cc, "use_compilation_cache", lambda *a: calls.append(a))
+    assert main(["run", str(tmp_path / "missing.yaml")]) == 2  # a config error, after the set-up
+    assert calls == [()]
