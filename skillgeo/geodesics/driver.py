@@ -197,7 +197,8 @@ def chunk_size(batch: int) -> int:
 # staged geodesic loop costs 0.30 us per lane step at 4,096 paths and 0.42 us from 16,384 up (one vmapped step
 # alone 0.44-0.49 us per path at every size: `benchmarks/bench_geodesic_parts.py`,
 # `results/geodesic_parts_gpu_h200.json`; 16 calls of 4,096 took 544 ms against 680 ms for one of 65,536), so a
-# larger batch runs as consecutive sub-batches of 4,096 (the sub-batched program itself not yet timed on a GPU)
+# larger batch runs as consecutive sub-batches of 4,096.  Timed on one H100 (`results/geodesic_subbatch_gpu_h100.json`
+# against `geodesic_whole_batch_gpu_h100.json`, same machine): 117k against 78k paths/s at 16,384 and 65,536
 SUB_BATCH = {"gpu": 4096, "cpu": None}
 
 
