@@ -15,10 +15,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["ENV_VAR", "MIN_COMPILE_S", "default_cache_dir", "use_compilation_cache"]
+__all__ = ["ENV_VAR", "MIN_COMPILE_S", "MAX_BYTES", "default_cache_dir", "use_compilation_cache"]
 
 ENV_VAR = "SKILLGEO_CACHE_DIR"
 MIN_COMPILE_S = 0.1  # programs that took longer to compile are written (jax's default, 1 s, kept half of plan's)
+MAX_BYTES = 2 * 1024**3  # jax deletes the least recently used entries past this (the 7-DoF plan writes ~1.5 MB)
 
 
 def default_cache_dir() -> Path | None:
@@ -47,4 +48,5 @@ def use_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
         return None
     jax.config.update("jax_compilation_cache_dir", str(target))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
+    jax.config.update("jax_compilation_cache_max_size", MAX_BYTES)
     return target

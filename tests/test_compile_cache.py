@@ -31,7 +31,7 @@ def test_second_process_reads_every_program_from_cache(tmp_path):
 
 _PROBE = ("import jax, json; from skillgeo.compile_cache import use_compilation_cache; d = use_compilation_cache(); "
           "print(json.dumps([None if d is None else str(d), jax.config.jax_compilation_cache_dir, "
-          "jax.config.jax_persistent_cache_min_compile_time_secs]))")
+          "jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_compilation_cache_max_size]))")
 
 
 def _probe(env_changes: dict) -> list:
@@ -49,11 +49,11 @@ def _probe(env_changes: dict) -> list:
 def test_command_line_cache_location_and_switches(tmp_path):
     """What `skillgeo` (cli.main) sets up: the XDG default, SKILLGEO_CACHE_DIR, "" for off, and a cache the
     user gave jax left alone (each in a fresh process, as a command runs)."""
-    from skillgeo.compile_cache import MIN_COMPILE_S
+    from skillgeo.compile_cache import MAX_BYTES, MIN_COMPILE_S
 
     xdg = tmp_path / "xdg"
     assert _probe({"XDG_CACHE_HOME": str(xdg)}) == [str(xdg / "skillgeo" / "jax"), str(xdg / "skillgeo" / "jax"),
-                                                    MIN_COMPILE_S]
+                                                    MIN_COMPILE_S, MAX_BYTES]
     assert (xdg / "skillgeo" / "jax").is_dir()
     mine = tmp_path / "mine"
     assert _probe({"SKILLGEO_CACHE_DIR": str(mine)})[:2] == [str(mine), str(mine)]
@@ -61,7 +61,7 @@ def test_command_line_cache_location_and_switches(tmp_path):
     assert off[0] is None and not off[1]
     users = tmp_path / "users"
     kept = _probe({"JAX_COMPILATION_CACHE_DIR": str(users), "SKILLGEO_CACHE_DIR": str(mine)})
-    assert kept[:2] == [str(users), str(users)] and kept[2] == 1.0  # jax's own threshold, untouched
+    assert kept[:2] == [str(users), str(users)] and kept[2:] == [1.0, -1]  # jax's own settings, untouched
 
 
 def test_every_command_sets_up_the_cache(monkeypatch, tmp_path):
