@@ -12,6 +12,7 @@ versions, the backend and its flags.
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -48,5 +49,9 @@ def use_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
         return None
     jax.config.update("jax_compilation_cache_dir", str(target))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
+    try:  # jax's LRU eviction needs filelock (a dependency); without it a size bound switches the cache off
+        importlib.import_module("filelock")
+    except ImportError:
+        return target
     jax.config.update("jax_compilation_cache_max_size", MAX_BYTES)
     return target

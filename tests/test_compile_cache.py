@@ -29,9 +29,13 @@ def test_second_process_reads_every_program_from_cache(tmp_path):
     assert second["length"] == first["length"]  # same programs, same result
 
 
-_PROBE = ("import jax, json; from skillgeo.compile_cache import use_compilation_cache; d = use_compilation_cache(); "
-          "print(json.dumps([None if d is None else str(d), jax.config.jax_compilation_cache_dir, "
-          "jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_compilation_cache_max_size]))")
+# the settings after `use_compilation_cache`, then one program written (threshold 0 for it): the number of
+# entries in the directory (a cache that jax switched off, e.g. for a missing dependency, writes none)
+_PROBE = ("import jax, json, pathlib; from skillgeo.compile_cache import use_compilation_cache; d = use_compilation_cache(); "
+          "s = [jax.config.jax_persistent_cache_min_compile_time_secs, jax.config.jax_compilation_cache_max_size]; "
+          "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0); jax.jit(lambda x: 3 * x + 1)(2.0); "
+          "n = len(list(pathlib.Path(d).glob('*-cache'))) if d else 0; "
+          "print(json.dumps([None if d is None else str(d), jax.config.jax_compilation_cache_dir, *s, n]))")
 
 
 def _probe(env_changes: dict) -> list:
@@ -53,15 +57,21 @@ def test_command_line_cache_location_and_switches(tmp_path):
 
     xdg = tmp_path / "xdg"
     assert _probe({"XDG_CACHE_HOME": str(xdg)}) == [str(xdg / "skillgeo" / "jax"), str(xdg / "skillgeo" / "jax"),
-                                                    MIN_COMPILE_S, MAX_BYTES]
-    assert (xdg / "skillgeo" / "jax").is_dir()
+                                                    MIN_COMPILE_S, MAX_BYTES, 1]  # and the program was written
     mine = tmp_path / "mine"
     assert _probe({"SKILLGEO_CACHE_DIR": str(mine)})[:2] == [str(mine), str(mine)]
     off = _probe({"SKILLGEO_CACHE_DIR": "", "XDG_CACHE_HOME": str(xdg)})
     assert off[0] is None and not off[1]
+    # without filelock (jax's LRU eviction needs it, and a size bound would switch the cache off): unbounded
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "sitecustomize.py").write_text(
+        "import sys\nclass B:\n    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'filelock':\n            raise ImportError(name)\nsys.meta_path.insert(0, B())\n")
+    assert _probe({"SKILLGEO_CACHE_DIR": str(tmp_path / "nolock"), "PYTHONPATH": str(block)})[3:] == [-1, 1]
     users = tmp_path / "users"
     kept = _probe({"JAX_COMPILATION_CACHE_DIR": str(users), "SKILLGEO_CACHE_DIR": str(mine)})
-    assert kept[:2] == [str(users), str(users)] and kept[2:] == [1.0, -1]  # jax's own settings, untouched
+    assert kept[:2] == [str(users), str(users)] and kept[2:4] == [1.0, -1]  # jax's own settings, untouched
 
 
 def test_every_command_sets_up_the_cache(monkeypatch, tmp_path):
