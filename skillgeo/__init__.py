@@ -28,6 +28,7 @@ from skillgeo.manifold import (
     tangent,
     tangent_basis,
 )
+from skillgeo.compile_cache import use_compilation_cache
 from skillgeo.parallel import batch_mesh, shard_batch, sharded
 from skillgeo.status import Status, explain
 
@@ -59,4 +60,5 @@ __all__ = [
     "sharded",
     "Status",
     "explain",
+    "use_compilation_cache",
 ]
