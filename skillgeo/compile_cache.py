@@ -19,7 +19,8 @@ from pathlib import Path
 __all__ = ["ENV_VAR", "MIN_COMPILE_S", "MAX_BYTES", "default_cache_dir", "use_compilation_cache"]
 
 ENV_VAR = "SKILLGEO_CACHE_DIR"
-MIN_COMPILE_S = 0.1  # programs that took longer to compile are written (jax's default, 1 s, kept half of plan's)
+# programs that took longer to compile are written (at jax's default, 1 s, the second plan took 17-23 s; here 16-18 s)
+MIN_COMPILE_S = 0.1
 MAX_BYTES = 2 * 1024**3  # jax deletes the least recently used entries past this (the 7-DoF plan writes ~1.5 MB)
 
 
